@@ -1,0 +1,1 @@
+"""Engine adapters (one module each), the adapter contract and the registry."""

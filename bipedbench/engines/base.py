@@ -1,0 +1,111 @@
+"""The adapter contract: what every engine (built-in or plugin) implements.
+
+An adapter is built from a :class:`SimSetup` (the spec, the ground, the contact law and
+mode, dt). The gait driver then only ever calls:
+
+* ``set_state(q, qd)`` / ``get_state()``: the full planar state, see :mod:`bipedbench.state`;
+* ``foot_state()``: world positions and velocities of both point feet, (2, 2) each;
+* ``step(target_pos, target_vel, foot_forces)``: advance by one ``dt``; the four prescribed
+  slides (knee0, knee1, ankle0, ankle1) must reach ``target_pos`` (m) with ``target_vel``
+  (m/s) at the end of the step ("infinite-gain position control"); in ``shared`` contact
+  mode ``foot_forces`` (2, 2) is the ground force on each foot (N, world x, z), to be held
+  constant over the step; in the other modes it is ``None``;
+* ``foot_grf()``: the ground force on each foot over the last step (N, world x, z);
+* ``joint_forces()``: the force each prescribed slide exerted over the last step (N,
+  positive pushing the outer body away from the hip);
+* ``close()``.
+
+Frames: x forward, z up (a 2D engine with y up maps z to its y). Angles from the downward
+vertical, positive with the foot ahead of the hip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal, Protocol, runtime_checkable
+
+import numpy as np
+
+from bipedbench.spec import BipedSpec, ContactParams, Ground
+
+ContactMode = Literal["shared", "native", "off"]
+CONTACT_MODES: tuple[str, ...] = ("shared", "native")
+
+
+class Capability:
+    """Names of the features an adapter can declare (gz-physics style)."""
+
+    SHARED_CONTACT = "shared_contact"  #: accepts external foot forces (the shared law)
+    NATIVE_CONTACT = "native_contact"  #: has its own foot-ground contact
+    NATIVE_COMPLIANT = "native_compliant"  #: native contact takes a stiffness in N/m
+    NO_CONTACT = "no_contact"  #: can run with contact off (free fall)
+    FIXED_HIP = "fixed_hip"  #: can pin the hip to the world (pendulum checks)
+    JOINT_FORCES = "joint_forces"  #: reports the prescribed slides' forces
+    NATIVE_2D = "native_2d"  #: a 2D engine (no plane constraint needed)
+    CONTINUOUS = "continuous"  #: integrates a whole program at once (``simulate``)
+    DETERMINISTIC = "deterministic"  #: identical runs are bit-identical
+
+    ALL: ClassVar[tuple[str, ...]] = (
+        SHARED_CONTACT, NATIVE_CONTACT, NATIVE_COMPLIANT, NO_CONTACT, FIXED_HIP,
+        JOINT_FORCES, NATIVE_2D, CONTINUOUS, DETERMINISTIC,
+    )
+
+
+def mode_capability(mode: str) -> str:
+    """The capability a contact mode needs."""
+    return {
+        "shared": Capability.SHARED_CONTACT,
+        "native": Capability.NATIVE_CONTACT,
+        "off": Capability.NO_CONTACT,
+    }[mode]
+
+
+@dataclass(frozen=True)
+class SimSetup:
+    """What an adapter is built from. Units SI."""
+
+    spec: BipedSpec
+    ground: Ground
+    contact: ContactParams
+    mode: ContactMode = "shared"
+    dt: float = 1e-4
+    fixed_hip: bool = False
+
+
+@dataclass(frozen=True)
+class NativeMapping:
+    """How one contact parameter of the spec maps onto an engine's native contact."""
+
+    parameter: str  #: k, c, mu, v_eps or restitution
+    expressed: bool  #: whether the engine can take it
+    how: str  #: the engine setting it became, or why it cannot
+
+
+@runtime_checkable
+class EngineAdapter(Protocol):
+    """The adapter contract (see the module docstring)."""
+
+    name: ClassVar[str]
+    capabilities: ClassVar[frozenset[str]]
+    native_mapping: ClassVar[tuple[NativeMapping, ...]]
+
+    def __init__(self, setup: SimSetup) -> None: ...
+
+    @classmethod
+    def engine_version(cls) -> str: ...
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None: ...
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def foot_state(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def step(
+        self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
+    ) -> None: ...
+
+    def foot_grf(self) -> np.ndarray: ...
+
+    def joint_forces(self) -> np.ndarray: ...
+
+    def close(self) -> None: ...

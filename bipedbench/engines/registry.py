@@ -1,0 +1,120 @@
+"""The engine registry: built-ins by static name, plugins by the ``bipedbench.engines`` entry points.
+
+Entries are ``"package.module:Class"`` strings imported only when an engine is selected
+(Gymnasium style). Set ``BIPEDBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to skip plugin discovery.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import os
+from dataclasses import dataclass
+from importlib import metadata
+from typing import Any
+
+from bipedbench.errors import BipedbenchError, EngineUnavailable, UnknownEngine
+
+ENTRY_POINT_GROUP = "bipedbench.engines"
+
+#: name -> (entry point, pip requirement that makes it importable)
+BUILTIN: dict[str, tuple[str, str | None]] = {
+    "reference": ("bipedbench.engines.reference:ReferenceEngine", None),
+    "mujoco": ("bipedbench.engines.mujoco:MujocoEngine", "bipedbench[mujoco]"),
+    "pybullet": ("bipedbench.engines.pybullet:PybulletEngine", "bipedbench[pybullet]"),
+    "dart": ("bipedbench.engines.dart:DartEngine", "bipedbench[dart]"),
+    "pymunk": ("bipedbench.engines.pymunk:PymunkEngine", "bipedbench[pymunk]"),
+}
+
+
+@dataclass(frozen=True)
+class EngineEntry:
+    """One registered engine, not yet imported."""
+
+    name: str
+    target: str  #: "package.module:Class"
+    source: str  #: "builtin" or the plugin's distribution name
+    install: str | None = None  #: how to make it importable
+
+    def load(self) -> type:
+        """Import and return the adapter class (raises EngineUnavailable)."""
+        module_name, _, attr = self.target.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+            return getattr(module, attr)
+        except Exception as err:  # noqa: BLE001 - a broken plugin must not break the rest
+            hint = f"; install with: pip install '{self.install}'" if self.install else ""
+            raise EngineUnavailable(
+                f"engine '{self.name}' is unavailable: {type(err).__name__}: {err}{hint}"
+            ) from err
+
+
+def _plugin_entries() -> list[EngineEntry]:
+    if os.environ.get("BIPEDBENCH_DISABLE_PLUGIN_AUTOLOAD"):
+        return []
+    found: dict[str, EngineEntry] = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        dist = ep.dist.name if ep.dist is not None else "unknown"
+        if ep.name in found and found[ep.name].target != ep.value:
+            raise BipedbenchError(
+                f"engine '{ep.name}' is registered twice: by {found[ep.name].source} "
+                f"and by {dist}"
+            )
+        found[ep.name] = EngineEntry(ep.name, ep.value, dist, dist)
+    return list(found.values())
+
+
+def entries() -> dict[str, EngineEntry]:
+    """All registered engines by name, built-ins first (a plugin may not shadow one)."""
+    out = {name: EngineEntry(name, target, "builtin", inst) for name, (target, inst) in BUILTIN.items()}
+    for entry in _plugin_entries():
+        if entry.name in out:
+            raise BipedbenchError(
+                f"engine '{entry.name}' from plugin {entry.source} clashes with the built-in"
+            )
+        out[entry.name] = entry
+    return out
+
+
+def get_entry(name: str) -> EngineEntry:
+    """The registered engine ``name``, or an UnknownEngine with a did-you-mean."""
+    known = entries()
+    if ":" in name:  # a direct "module:Class" reference (check-engine)
+        return EngineEntry(name.rpartition(":")[2], name, "direct")
+    if name not in known:
+        close = difflib.get_close_matches(name, list(known), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise UnknownEngine(f"unknown engine '{name}' (known: {', '.join(known)}){hint}")
+    return known[name]
+
+
+def get_engine(name: str) -> type:
+    """The adapter class for ``name`` (imported now)."""
+    return get_entry(name).load()
+
+
+def describe(name: str) -> dict[str, Any]:
+    """Availability, version, capabilities and native-contact mapping of one engine."""
+    entry = get_entry(name)
+    info: dict[str, Any] = {"name": entry.name, "source": entry.source, "target": entry.target}
+    try:
+        cls = entry.load()
+        info.update(
+            available=True,
+            version=cls.engine_version(),
+            capabilities=sorted(cls.capabilities),
+            native_contact=[m.__dict__ for m in getattr(cls, "native_mapping", ())],
+            reason=None,
+        )
+    except EngineUnavailable as err:
+        info.update(available=False, version=None, capabilities=[], native_contact=[],
+                    reason=str(err))
+    except Exception as err:  # noqa: BLE001 - a broken adapter is reported, not raised
+        info.update(available=False, version=None, capabilities=[], native_contact=[],
+                    reason=f"{type(err).__name__}: {err}")
+    return info
+
+
+def available() -> list[str]:
+    """Names of the engines that import here."""
+    return [n for n in entries() if describe(n)["available"]]

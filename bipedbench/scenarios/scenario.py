@@ -1,0 +1,86 @@
+"""Scenarios: a biped, a ground, a contact law, a gait and run settings, loaded from TOML.
+
+A scenario file has top-level ``name``, ``description``, ``duration`` (s) and ``dt`` (s) and
+the tables ``[body]`` (:class:`~bipedbench.spec.BipedSpec`), ``[ground]``, ``[contact]`` and
+``[gait]``; every table is optional and defaults to the paper's values. Built-in scenarios
+live in ``bipedbench/scenarios/data/NAME.toml``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from bipedbench.config import build, load_toml, num, parse_override, positive, replace_path, within
+from bipedbench.errors import SpecError
+from bipedbench.scenarios.gait import Gait
+from bipedbench.spec import BipedSpec, ContactParams, Ground
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a run needs except the engine and the contact mode."""
+
+    name: str = "custom"
+    description: str = ""
+    duration: float = num(10.0, within(0.0, 3600.0, "s"), "s, simulated time")
+    dt: float = num(1e-4, within(1e-7, 1e-2, "s"), "s, engine time step")
+    body: BipedSpec = field(default_factory=BipedSpec)
+    ground: Ground = field(default_factory=Ground)
+    contact: ContactParams = field(default_factory=ContactParams)
+    gait: Gait = field(default_factory=Gait)
+
+    def __post_init__(self) -> None:
+        if self.duration > 0 and self.dt > self.duration:
+            raise SpecError("dt", self.dt, f"must be <= duration ({self.duration:g} s)")
+
+    def with_overrides(self, overrides: list[str] | dict[str, Any]) -> Scenario:
+        """This scenario with dotted ``key=value`` overrides applied and revalidated."""
+        items = overrides.items() if isinstance(overrides, dict) else map(parse_override, overrides)
+        out = self
+        for key, value in items:
+            out = replace_path(out, key, value)
+        return out
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped in the package."""
+    data = resources.files("bipedbench.scenarios") / "data"
+    return sorted(p.name[:-5] for p in data.iterdir() if p.name.endswith(".toml"))
+
+
+def scenario_from_mapping(data: dict[str, Any], source: str) -> Scenario:
+    try:
+        return build(Scenario, data)
+    except SpecError as err:
+        raise err.with_source(source) from None
+
+
+def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """A built-in scenario by name, or a TOML file by path, with ``--set`` overrides."""
+    text = str(name_or_path)
+    path = Path(text)
+    if text in builtin_names():
+        path = Path(str(resources.files("bipedbench.scenarios") / "data" / f"{text}.toml"))
+        source = f"scenario {text}.toml"
+    elif path.suffix == ".toml" or path.exists():
+        source = f"scenario {path.name}"
+    else:
+        import difflib
+
+        close = difflib.get_close_matches(text, builtin_names(), n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise SpecError(
+            "scenario", text, f"is neither a built-in ({', '.join(builtin_names())}) nor a file{hint}"
+        )
+    data = load_toml(path)
+    data.setdefault("name", path.stem)
+    scen = scenario_from_mapping(data, source)
+    if overrides:
+        try:
+            scen = scen.with_overrides(overrides)
+        except SpecError as err:
+            raise err.with_source("--set") from None
+    return scen

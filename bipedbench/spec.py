@@ -1,0 +1,171 @@
+"""The engine-agnostic biped: the paper's Table 1 as frozen, validated data.
+
+Frame: sagittal plane, x forward, z up, origin on the ground line. A leg's angle φ is
+measured from the downward vertical, positive when the foot is ahead of the hip. Each leg
+is modelled as a thigh (upper half of the bar), a shank (lower half of the bar) on a
+prismatic knee and a point foot on a prismatic ankle, all along the leg axis. With the
+knee offset at zero the thigh and shank together are exactly the paper's bar.
+
+Units: SI (kg, m, s, N); angles in radians.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+from bipedbench.config import nonnegative, num, positive, to_dict, within
+from bipedbench.errors import SpecError
+
+
+@dataclass(frozen=True)
+class BipedSpec:
+    """Masses, lengths and inertias of the biped (DESIGN §1)."""
+
+    torso_mass: float = num(28.3, positive(), "kg, point mass at the hip")
+    leg_mass: float = num(7.85, positive(), "kg, uniform bar")
+    leg_length: float = num(1.0, positive(), "m, hip to leg end")
+    leg_com: float = num(0.5, positive(), "m, bar COM below the hip")
+    foot_mass: float = num(1.2, positive(), "kg, point mass on the ankle slide")
+    foot_offset: float = num(0.95, positive(), "m, foot distance from the hip at neutral (s0)")
+    leg_inertia_with_foot: float = num(
+        0.8549, positive(), "kg m^2, leg+foot about their combined COM at neutral (Table 1)"
+    )
+    foot_radius: float = num(0.05, positive(), "m, collision sphere for native contact")
+    gravity: float = num(9.81, positive(), "m/s^2")
+
+    def __post_init__(self) -> None:
+        if self.leg_com >= self.leg_length:
+            raise SpecError("leg_com", self.leg_com, f"must be < leg_length ({self.leg_length:g} m)")
+        if self.foot_offset > self.leg_length:
+            raise SpecError(
+                "foot_offset", self.foot_offset,
+                f"must be <= leg_length ({self.leg_length:g} m): the foot sits inside the leg",
+            )
+        if self.bar_inertia <= 0:
+            raise SpecError(
+                "leg_inertia_with_foot", self.leg_inertia_with_foot,
+                "leaves the bar a non-positive own inertia (parallel-axis terms exceed it)",
+            )
+        if self.half_bar_inertia <= 0:
+            raise SpecError(
+                "leg_inertia_with_foot", self.leg_inertia_with_foot,
+                "is too small to split the bar into thigh and shank with positive inertias",
+            )
+
+    # --- derived quantities (never typed in) ---
+    @property
+    def leg_foot_com(self) -> float:
+        """m, combined leg+foot COM below the hip at neutral length (c̄)."""
+        return (self.leg_mass * self.leg_com + self.foot_mass * self.foot_offset) / (
+            self.leg_mass + self.foot_mass
+        )
+
+    @property
+    def bar_inertia(self) -> float:
+        """kg m², the bar's own inertia about its COM: I_bar = I − m_l(c−c̄)² − m_f(s0−c̄)²."""
+        cb = self.leg_foot_com
+        return (
+            self.leg_inertia_with_foot
+            - self.leg_mass * (self.leg_com - cb) ** 2
+            - self.foot_mass * (self.foot_offset - cb) ** 2
+        )
+
+    @property
+    def half_bar_offset(self) -> float:
+        """m, distance of the thigh's and the shank's COM from the bar's COM (L/4)."""
+        return self.leg_length / 4.0
+
+    @property
+    def half_bar_mass(self) -> float:
+        return self.leg_mass / 2.0
+
+    @property
+    def half_bar_inertia(self) -> float:
+        """kg m², own inertia of each half so that both together give I_bar exactly."""
+        return (self.bar_inertia - self.leg_mass * self.half_bar_offset**2) / 2.0
+
+    @property
+    def thigh_com(self) -> float:
+        """m, thigh COM below the hip."""
+        return self.leg_com - self.half_bar_offset
+
+    @property
+    def shank_com(self) -> float:
+        """m, shank COM below the hip at zero knee offset."""
+        return self.leg_com + self.half_bar_offset
+
+    @property
+    def total_mass(self) -> float:
+        return self.torso_mass + 2 * (self.leg_mass + self.foot_mass)
+
+    @property
+    def body_weight(self) -> float:
+        """N, total weight (GRF is reported in units of this)."""
+        return self.total_mass * self.gravity
+
+    @property
+    def leg_inertia_about_hip(self) -> float:
+        """kg m², one leg with its foot at neutral about the hip (compound pendulum)."""
+        return (
+            self.bar_inertia
+            + self.leg_mass * self.leg_com**2
+            + self.foot_mass * self.foot_offset**2
+        )
+
+    def segments(self) -> tuple[tuple[str, float, float, float], ...]:
+        """(name, mass kg, distance from hip at zero offsets m, own inertia kg m²) per leg body."""
+        return (
+            ("thigh", self.half_bar_mass, self.thigh_com, self.half_bar_inertia),
+            ("shank", self.half_bar_mass, self.shank_com, self.half_bar_inertia),
+            ("foot", self.foot_mass, self.foot_offset, 0.0),
+        )
+
+
+@dataclass(frozen=True)
+class Ground:
+    """The ground line through the origin at slope α (rad, positive uphill towards +x)."""
+
+    slope: float = num(0.0, within(-0.5, 0.5, "rad"), "rad, uphill positive")
+
+    @property
+    def normal(self) -> tuple[float, float]:
+        """Unit normal (x, z), pointing out of the ground."""
+        return (-math.sin(self.slope), math.cos(self.slope))
+
+    @property
+    def tangent(self) -> tuple[float, float]:
+        """Unit tangent (x, z), pointing forward along the ground."""
+        return (math.cos(self.slope), math.sin(self.slope))
+
+    def height(self, x: float) -> float:
+        """m, ground z at world x."""
+        return x * math.tan(self.slope)
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """The shared contact law's parameters (DESIGN §2), also the target of native mapping."""
+
+    k: float = num(2.0e5, positive(), "N/m, normal stiffness")
+    c: float = num(3.0e3, nonnegative(), "N s/m, normal damping")
+    mu: float = num(0.9, nonnegative(), "Coulomb friction coefficient")
+    v_eps: float = num(0.01, positive(), "m/s, tanh regularization of friction")
+
+    def __post_init__(self) -> None:
+        if self.mu > 10:
+            raise SpecError("mu", self.mu, "must be <= 10")
+
+
+def spec_hash(*parts: object) -> str:
+    """A short stable hash of dataclasses/plain values (for provenance and caching)."""
+    payload = json.dumps(
+        [to_dict(p) if hasattr(p, "__dataclass_fields__") else p for p in parts],
+        sort_keys=True, default=str,
+    )
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+__all__ = ["BipedSpec", "ContactParams", "Ground", "spec_hash"]
