@@ -74,8 +74,13 @@ def run(
     dt: float | None = None,
     duration: float | None = None,
     stop_on_fall: bool = True,
+    initial: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Recording:
-    """Run ``scenario`` on ``engine`` (a registered name or an adapter class)."""
+    """Run ``scenario`` on ``engine`` (a registered name or an adapter class).
+
+    The clock starts at t = 0 from the scenario's mid-stance initial state, or from
+    ``initial`` = (q, qd) when given (e.g. a point on a periodic orbit's section).
+    """
     cls = get_engine(engine) if isinstance(engine, str) else engine
     dt = scenario.dt if dt is None else dt
     duration = scenario.duration if duration is None else duration
@@ -84,7 +89,9 @@ def run(
     n_steps = int(round(duration / dt))
     spec, ground = scenario.body, scenario.ground
     program = JointProgram(scenario.gait, spec, ground)
-    q0, qd0 = initial_state(spec, scenario.gait, ground, scenario.contact)
+    q0, qd0 = initial if initial is not None else initial_state(
+        spec, scenario.gait, ground, scenario.contact
+    )
 
     t = np.arange(n_steps) * dt
     q = np.full((n_steps, NQ), np.nan)

@@ -1,0 +1,289 @@
+"""DART (dartpy 6.20) adapter.
+
+The model, built from the spec in code (``dartpy.dynamics.Skeleton``):
+
+* root: a ``TranslationalJoint2D`` in the world x–z plane (``setArbitraryPlane(x, z)``,
+  so its two DOFs are x then z; the default plane is x–y) carrying the torso point mass
+  (a :data:`POINT_INERTIA` moment: DART warns on a zero one and the body cannot rotate
+  anyway). A ``PlanarJoint`` on a point mass would be ill-conditioned.
+* per leg: a passive ``RevoluteJoint`` hip about −y (so a positive angle puts the foot
+  ahead, +x) carrying the thigh; a ``PrismaticJoint`` knee along the leg axis carrying the
+  shank; a ``PrismaticJoint`` ankle along the same axis carrying the foot. Every body
+  frame sits at the hip (the foot's at the foot point), joint axes point down the leg.
+  The foot is a point mass given the tiny moment :data:`POINT_INERTIA` (DART warns on a
+  zero one); the same amount is taken off the shank's own moment so each leg's inertia
+  about the hip is exact.
+* Bodies are created in the order torso, thigh0, thigh1, shank0, shank1, foot0, foot1, so
+  DART's generalized coordinates are exactly ours (x, z, phi0, phi1, knee0, knee1, ankle0,
+  ankle1): ``setPositions``/``getPositions`` need no permutation.
+
+Prescribed slides: ``VELOCITY`` actuators (kinematic joints) commanded
+``(target − position)/dt`` every step. DART integrates semi-implicitly (velocity first,
+then position with the new velocity), so each slide lands on its target to rounding.
+The slide velocity after a step is that mean rate, which differs from the program's
+``target_vel`` by O(a·dt/2) (≈1.5e-4 m/s for the paper's kick at dt = 1e-4).
+
+``world.step(False)``: the default ``step()`` clears commands, joint forces and external
+forces at the end of the step, and with them the force the kinematic slides exerted.
+Every input is therefore overwritten each step instead: the commands, and the foot
+forces with ``setExtForce`` (not ``addExtForce``). Deactivation (sleeping) is switched
+off: it is on by default and would freeze a slow walker.
+
+Contact: ``shared`` has no collision shapes at all and applies the harness's foot force
+at the foot body's origin (the foot point); ``native`` gives the feet spheres and adds a
+big tilted box as ground (DART's rigid LCP contact, FCL detector); ``off`` has neither.
+"""
+
+from __future__ import annotations
+
+import math
+
+import dartpy
+import numpy as np
+
+from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.state import NQ
+
+#: kg m², the moment given to point masses (torso, foot): DART warns on zero moments
+POINT_INERTIA = 1e-6
+#: m, ground box size (x, y, z); its top face is the shifted ground plane
+GROUND_BOX = (200.0, 2.0, 1.0)
+
+_dyn = dartpy.dynamics
+
+
+class DartEngine:
+    """The biped in DART."""
+
+    name = "dart"
+    capabilities = frozenset({
+        Capability.SHARED_CONTACT,
+        Capability.NATIVE_CONTACT,
+        Capability.NO_CONTACT,
+        Capability.FIXED_HIP,
+        Capability.JOINT_FORCES,
+        Capability.DETERMINISTIC,
+    })
+    native_mapping = (
+        NativeMapping("k", False, "rigid LCP contact (BoxedLcpConstraintSolver): no stiffness"),
+        NativeMapping("c", False, "rigid LCP contact: no damping (penetration is removed by "
+                                  "DART's fixed error-reduction velocity, not settable "
+                                  "from dartpy)"),
+        NativeMapping("mu", True, "DynamicsAspect.setFrictionCoeff(mu) on foot spheres and "
+                                  "ground (DART combines the two by min: = mu)"),
+        NativeMapping("v_eps", False, "exact Coulomb cone in the LCP (boxed friction): no "
+                                      "regularization"),
+        NativeMapping("restitution", True, "DynamicsAspect.setRestitutionCoeff(0) on foot "
+                                           "spheres and ground"),
+    )
+
+    @classmethod
+    def engine_version(cls) -> str:
+        return f"dartpy {dartpy.__version__}"
+
+    def __init__(self, setup: SimSetup) -> None:
+        self.setup = setup
+        spec = setup.spec
+        self.dt = float(setup.dt)
+        self._inv_dt = 1.0 / self.dt
+        self._s0 = spec.foot_offset
+        self._mode = setup.mode
+
+        skel = _dyn.Skeleton("biped")
+        root, torso = skel.createTranslationalJoint2DAndBodyNodePair()
+        root.setArbitraryPlane(np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+        root.setName("root")
+        torso.setName("torso")
+        torso.setInertia(_point_inertia(spec.torso_mass, np.zeros(3)))
+        down = np.array([0.0, 0.0, -1.0])
+
+        thighs, shanks, feet = [], [], []
+        self._hips, self._knees, self._ankles = [], [], []
+        for i in (0, 1):
+            j, b = skel.createRevoluteJointAndBodyNodePair(torso)
+            j.setName(f"hip{i}")
+            j.setAxis(np.array([0.0, -1.0, 0.0]))
+            b.setName(f"thigh{i}")
+            b.setInertia(_inertia(spec.half_bar_mass, -spec.thigh_com, spec.half_bar_inertia))
+            thighs.append(b)
+            self._hips.append(j)
+        for i in (0, 1):
+            j, b = skel.createPrismaticJointAndBodyNodePair(thighs[i])
+            j.setName(f"knee{i}")
+            j.setAxis(down)
+            b.setName(f"shank{i}")
+            b.setInertia(
+                _inertia(spec.half_bar_mass, -spec.shank_com, spec.half_bar_inertia - POINT_INERTIA)
+            )
+            shanks.append(b)
+            self._knees.append(j)
+        for i in (0, 1):
+            j, b = skel.createPrismaticJointAndBodyNodePair(shanks[i])
+            j.setName(f"ankle{i}")
+            j.setAxis(down)
+            # the foot frame at the foot point: joint frame s0 down the leg from the hip
+            tf = j.getTransformFromParentBodyNode()
+            tf.set_translation(np.array([0.0, 0.0, -spec.foot_offset]))
+            j.setTransformFromParentBodyNode(tf)
+            b.setName(f"foot{i}")
+            b.setInertia(_point_inertia(spec.foot_mass, np.zeros(3)))
+            feet.append(b)
+            self._ankles.append(j)
+
+        for j in (root, *self._hips):
+            j.setActuatorType(_dyn.ActuatorType.PASSIVE)
+            for k in range(j.getNumDofs()):
+                j.setDampingCoefficient(k, 0.0)
+                j.setCoulombFriction(k, 0.0)
+                j.setSpringStiffness(k, 0.0)
+            j.setLimitEnforcement(False)
+        for j in (*self._knees, *self._ankles):
+            j.setActuatorType(_dyn.ActuatorType.VELOCITY)
+            j.setDampingCoefficient(0, 0.0)
+            j.setCoulombFriction(0, 0.0)
+            j.setSpringStiffness(0, 0.0)
+            j.setLimitEnforcement(False)
+        if setup.fixed_hip:
+            # a kinematic root commanded to zero velocity pins the hip where set_state put it
+            root.setActuatorType(_dyn.ActuatorType.VELOCITY)
+        self._root = root
+        self._skel = skel
+        self._feet = feet
+        # the (x, z) command slots of the root stay 0: PASSIVE ignores them, a fixed hip
+        # (VELOCITY) is held at zero velocity; the hips' slots (PASSIVE) are ignored
+        self._cmd = np.zeros(NQ)
+
+        world = dartpy.simulation.World("bipedbench")
+        opts = world.getDeactivationOptions()
+        opts.mEnabled = False
+        world.setDeactivationOptions(opts)
+        world.setGravity(np.array([0.0, 0.0, -spec.gravity]))
+        world.addSkeleton(skel)
+        world.setTimeStep(self.dt)
+        self._world = world
+
+        self._grf = np.zeros((2, 2))
+        self._grf_valid = True
+        self._foot_names: dict[str, int] = {}
+        if self._mode == "native":
+            self._build_native_contact(spec)
+        elif self._mode not in ("shared", "off"):
+            raise ValueError(f"unknown contact mode '{self._mode}'")
+        self._zero3 = np.zeros(3)
+        self._f3 = [np.zeros(3), np.zeros(3)]
+        self._q: np.ndarray | None = None
+        self._qd: np.ndarray | None = None
+
+    # --- model pieces ---
+    def _build_native_contact(self, spec) -> None:
+        mu = self.setup.contact.mu
+        for i, foot in enumerate(self._feet):
+            node = foot.createShapeNode(_dyn.SphereShape(spec.foot_radius), f"foot{i}_sphere")
+            node.createCollisionAspect()
+            dynamics = node.createDynamicsAspect()
+            dynamics.setFrictionCoeff(mu)
+            dynamics.setRestitutionCoeff(0.0)
+            self._foot_names[f"foot{i}_sphere"] = i
+        alpha = self.setup.ground.slope
+        nx, nz = -math.sin(alpha), math.cos(alpha)
+        half = GROUND_BOX[2] / 2.0
+        # top face through -r·n (native penetration of the sphere = δ of the foot point)
+        centre = -(spec.foot_radius + half) * np.array([nx, 0.0, nz])
+        ground = _dyn.Skeleton("ground")
+        weld, body = ground.createWeldJointAndBodyNodePair()
+        tf = weld.getTransformFromParentBodyNode()
+        c, s = math.cos(-alpha), math.sin(-alpha)
+        tf.set_rotation(np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]))  # R_y(-α)
+        tf.set_translation(centre)
+        weld.setTransformFromParentBodyNode(tf)
+        node = body.createShapeNode(_dyn.BoxShape(np.array(GROUND_BOX)), "ground_box")
+        node.createCollisionAspect()
+        dynamics = node.createDynamicsAspect()
+        dynamics.setFrictionCoeff(mu)
+        dynamics.setRestitutionCoeff(0.0)
+        ground.setMobile(False)
+        self._world.addSkeleton(ground)
+
+    # --- contract ---
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        self._skel.setPositions(np.asarray(q, dtype=float))
+        self._skel.setVelocities(np.asarray(qd, dtype=float))
+        self._q = self._qd = None
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._q is None:
+            self._q = self._skel.getPositions()
+            self._qd = self._skel.getVelocities()
+        return self._q, self._qd
+
+    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = self.get_state()
+        s0 = self._s0
+        pos = np.empty((2, 2))
+        vel = np.empty((2, 2))
+        for i in (0, 1):
+            phi = q[2 + i]
+            s = s0 + q[4 + i] + q[6 + i]
+            sd = qd[4 + i] + qd[6 + i]
+            sp, cp = math.sin(phi), math.cos(phi)
+            w = qd[2 + i]
+            pos[i, 0] = q[0] + s * sp
+            pos[i, 1] = q[1] - s * cp
+            vel[i, 0] = qd[0] + sd * sp + s * cp * w
+            vel[i, 1] = qd[1] - sd * cp + s * sp * w
+        return pos, vel
+
+    def step(
+        self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
+    ) -> None:
+        skel = self._skel
+        q = self._q if self._q is not None else skel.getPositions()
+        cmd = self._cmd
+        cmd[4:] = (target_pos - q[4:]) * self._inv_dt
+        skel.setCommands(cmd)
+        if foot_forces is not None:
+            f0, f1 = self._f3
+            f0[0], f0[2] = foot_forces[0, 0], foot_forces[0, 1]
+            f1[0], f1[2] = foot_forces[1, 0], foot_forces[1, 1]
+            z = self._zero3
+            self._feet[0].setExtForce(f0, z, False, True)
+            self._feet[1].setExtForce(f1, z, False, True)
+            self._grf[:] = foot_forces
+        self._world.step(False)
+        self._q = self._qd = None
+        self._grf_valid = foot_forces is not None or self._mode == "off"
+
+    def foot_grf(self) -> np.ndarray:
+        if not self._grf_valid:
+            self._grf_valid = True
+            grf = self._grf
+            grf[:] = 0.0
+            names = self._foot_names
+            for contact in self._world.getLastCollisionResult().getContacts():
+                f = contact.force  # on the body of collisionObject1, world frame
+                for obj, sign in ((contact.collisionObject1, 1.0),
+                                  (contact.collisionObject2, -1.0)):
+                    leg = names.get(obj.getShapeFrame().getName())
+                    if leg is not None:
+                        grf[leg, 0] += sign * f[0]
+                        grf[leg, 1] += sign * f[2]
+        return self._grf.copy()
+
+    def joint_forces(self) -> np.ndarray:
+        """Forces of (knee0, knee1, ankle0, ankle1) over the last step, N, + = lengthening."""
+        return self._skel.getForces()[4:]
+
+    def close(self) -> None:
+        self._world.removeAllSkeletons()
+
+
+def _inertia(mass: float, com_z: float, moment: float) -> _dyn.Inertia:
+    """A body with its COM on the leg axis at z = com_z (body frame) and moment I about y."""
+    return _dyn.Inertia(mass, np.array([0.0, 0.0, com_z]), np.diag([moment, moment, moment]))
+
+
+def _point_inertia(mass: float, com: np.ndarray) -> _dyn.Inertia:
+    return _dyn.Inertia(mass, com, POINT_INERTIA * np.eye(3))
+
+
+__all__ = ["DartEngine"]

@@ -1,0 +1,324 @@
+"""The engine-free reference solver: the walker's equations of motion, integrated to high accuracy.
+
+Generalized coordinates h = (x, z) (hip, m) and φ0, φ1 (rad); the knee and ankle slides are
+prescribed functions of time (rheonomic). Each leg is a set of bodies j (thigh, shank, foot)
+at distance d_j(t) from the hip along u(φ) = (sin φ, −cos φ), with w = du/dφ = (cos φ, sin φ).
+Newton–Euler on the whole walker and moments about the hip for each leg give
+
+    M ḧ + Σ_i [S1_i φ̈_i w_i + (P2_i − S1_i φ̇_i²) u_i + 2 P1_i φ̇_i w_i] = M g + Σ_i F_i
+    S1_i w_i·ḧ + S2_i φ̈_i = −2 Q_i φ̇_i − S1_i g sin φ_i + d_foot,i w_i·F_i
+
+with S1 = Σ m d, S2 = Σ (m d² + I), P1 = Σ m ḋ, P2 = Σ m d̈, Q = Σ m d ḋ and F_i the shared
+contact force on foot i (:mod:`bipedbench.contact`). The contact force is piecewise smooth:
+each foot is either free or in contact, and the switches (touchdown δ = 0, lift-off
+k·δ − c·v_n = 0) are located as events of an adaptive 8th-order Runge–Kutta (DOP853), which
+restarts on the new branch, so the solution is accurate to the tolerance across the kinks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import ClassVar
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import bipedbench
+from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
+
+#: s -> (knee0, knee1, ankle0, ankle1) positions, velocities, accelerations
+Slides = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+RTOL = 1e-10
+ATOL = 1e-12
+
+
+class ReferenceEngine:
+    """High-accuracy solver of the shared-contact walker (no engine)."""
+
+    name: ClassVar[str] = "reference"
+    capabilities: ClassVar[frozenset[str]] = frozenset({
+        Capability.SHARED_CONTACT, Capability.NO_CONTACT, Capability.FIXED_HIP,
+        Capability.JOINT_FORCES, Capability.CONTINUOUS, Capability.DETERMINISTIC,
+        Capability.NATIVE_2D,
+    })
+    native_mapping: ClassVar[tuple[NativeMapping, ...]] = ()
+
+    def __init__(self, setup: SimSetup, rtol: float = RTOL, atol: float = ATOL):
+        if setup.mode == "native":
+            raise ValueError("the reference solver has only the shared contact law")
+        self.setup = setup
+        self.rtol, self.atol = rtol, atol
+        spec = setup.spec
+        self.M = spec.total_mass
+        self.g = spec.gravity
+        (_, self.mt, self.dt0, self.It), (_, self.ms, self.ds0, self.Is), (_, self.mf, self.s0, _) = (
+            spec.segments()
+        )
+        self.contact_on = setup.mode == "shared"
+        p = setup.contact
+        self.k, self.c, self.mu, self.v_eps = p.k, p.c, p.mu, p.v_eps
+        self.nx, self.nz = setup.ground.normal
+        self.t = 0.0
+        self.y = np.zeros(8)  # x, z, phi0, phi1 and their rates
+        self.slides_pos = np.zeros(4)
+        self.slides_vel = np.zeros(4)
+        self._last_grf = np.zeros((2, 2))
+        self._last_jf = np.zeros(4)
+
+    @classmethod
+    def engine_version(cls) -> str:
+        import scipy
+
+        return f"bipedbench {bipedbench.__version__} (scipy {scipy.__version__} DOP853)"
+
+    # --- state -------------------------------------------------------------------------
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        self.y = np.array([q[X], q[Z], q[PHI0], q[PHI0 + 1], qd[X], qd[Z], qd[PHI0], qd[PHI0 + 1]])
+        self.slides_pos = np.array([q[KNEE0], q[KNEE0 + 1], q[ANKLE0], q[ANKLE0 + 1]], dtype=float)
+        self.slides_vel = np.array([qd[KNEE0], qd[KNEE0 + 1], qd[ANKLE0], qd[ANKLE0 + 1]], dtype=float)
+
+    def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._pack(self.y, self.slides_pos, self.slides_vel)
+
+    @staticmethod
+    def _pack(y, sp, sv) -> tuple[np.ndarray, np.ndarray]:
+        q = np.empty(NQ)
+        qd = np.empty(NQ)
+        q[:4], qd[:4] = y[:4], y[4:]
+        q[4:], qd[4:] = sp, sv
+        return q, qd
+
+    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
+        from bipedbench.state import foot_kinematics
+
+        q, qd = self.get_state()
+        return foot_kinematics(q, qd, self.s0)
+
+    def foot_grf(self) -> np.ndarray:
+        return self._last_grf.copy()
+
+    def joint_forces(self) -> np.ndarray:
+        return self._last_jf.copy()
+
+    def close(self) -> None:
+        pass
+
+    # --- dynamics ----------------------------------------------------------------------
+    def _contact(self, i: int, y, d, dd, on: bool) -> tuple[float, float]:
+        """Shared-law force on foot i on the branch ``on`` (no clamp inside a branch)."""
+        if not on:
+            return 0.0, 0.0
+        phi, phid = y[2 + i], y[6 + i]
+        sp, cp = math.sin(phi), math.cos(phi)
+        px, pz = y[0] + d * sp, y[1] - d * cp
+        vx = y[4] + dd * sp + d * cp * phid
+        vz = y[5] - dd * cp + d * sp * phid
+        nx, nz = self.nx, self.nz
+        fn = self.k * -(px * nx + pz * nz) - self.c * (vx * nx + vz * nz)
+        vt = vx * nz - vz * nx
+        ft = -self.mu * fn * math.tanh(vt / self.v_eps)
+        return fn * nx + ft * nz, fn * nz - ft * nx
+
+    def _accel(self, t: float, y, slides: Slides, modes):
+        """Accelerations (ẍ, z̈, φ̈0, φ̈1), contact forces and per-leg slide data."""
+        sp4, sv4, sa4 = slides(t)
+        M, g = self.M, self.g
+        rhs_x, rhs_z = 0.0, -M * g
+        legs = []
+        for i in (0, 1):
+            k, kd, kdd = sp4[i], sv4[i], sa4[i]
+            a, ad, add = sp4[2 + i], sv4[2 + i], sa4[2 + i]
+            ds, df = self.ds0 + k, self.s0 + k + a
+            dfd, dfdd = kd + ad, kdd + add
+            S1 = self.mt * self.dt0 + self.ms * ds + self.mf * df
+            S2 = (self.mt * self.dt0**2 + self.It + self.ms * ds * ds + self.Is
+                  + self.mf * df * df)
+            P1 = self.ms * kd + self.mf * dfd
+            P2 = self.ms * kdd + self.mf * dfdd
+            Q = self.ms * ds * kd + self.mf * df * dfd
+            phi, phid = y[2 + i], y[6 + i]
+            s, c = math.sin(phi), math.cos(phi)
+            fx, fz = self._contact(i, y, df, dfd, modes[i])
+            # leg equation: S1 w·ḧ + S2 φ̈ = b
+            b = -2 * Q * phid - S1 * g * s + df * (c * fx + s * fz)
+            # translation: subtract known leg terms
+            ux, uz = s, -c
+            wx, wz = c, s
+            cu = P2 - S1 * phid * phid
+            cw = 2 * P1 * phid
+            rhs_x += fx - cu * ux - cw * wx
+            rhs_z += fz - cu * uz - cw * wz
+            legs.append((S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid))
+        if self.setup.fixed_hip:
+            xdd = zdd = 0.0
+        else:
+            # Schur complement: (M I − Σ S1²/S2 w wᵀ) ḧ = rhs − Σ S1 b/S2 w
+            a11 = a22 = M
+            a12 = 0.0
+            for S1, S2, b, wx, wz, *_ in legs:
+                r = S1 * S1 / S2
+                a11 -= r * wx * wx
+                a22 -= r * wz * wz
+                a12 -= r * wx * wz
+                rhs_x -= S1 * b / S2 * wx
+                rhs_z -= S1 * b / S2 * wz
+            det = a11 * a22 - a12 * a12
+            xdd = (a22 * rhs_x - a12 * rhs_z) / det
+            zdd = (a11 * rhs_z - a12 * rhs_x) / det
+        phidd = [(b - S1 * (wx * xdd + wz * zdd)) / S2 for S1, S2, b, wx, wz, *_ in legs]
+        return xdd, zdd, phidd, legs
+
+    def _rhs(self, slides: Slides, modes):
+        def f(t, y):
+            xdd, zdd, phidd, _ = self._accel(t, y, slides, modes)
+            return [y[4], y[5], y[6], y[7], xdd, zdd, phidd[0], phidd[1]]
+        return f
+
+    def _guards(self, slides: Slides, modes):
+        """Event functions min(δ, k·δ − c·v_n) per foot: up through 0 = touchdown, down = lift-off."""
+        events = []
+        for i in (0, 1):
+            def guard(t, y, i=i):
+                sp4, sv4, _ = slides(t)
+                d = self.s0 + sp4[i] + sp4[2 + i]
+                dd = sv4[i] + sv4[2 + i]
+                phi, phid = y[2 + i], y[6 + i]
+                s, c = math.sin(phi), math.cos(phi)
+                px, pz = y[0] + d * s, y[1] - d * c
+                delta = -(px * self.nx + pz * self.nz)
+                vx = y[4] + dd * s + d * c * phid
+                vz = y[5] - dd * c + d * s * phid
+                return min(delta, self.k * delta - self.c * (vx * self.nx + vz * self.nz))
+            guard.terminal = True
+            guard.direction = 1.0 if not modes[i] else -1.0
+            events.append(guard)
+        return events
+
+    def _initial_modes(self, t: float, y, slides: Slides) -> list[bool]:
+        if not self.contact_on:
+            return [False, False]
+        sp4, sv4, _ = slides(t)
+        modes = []
+        for i in (0, 1):
+            d = self.s0 + sp4[i] + sp4[2 + i]
+            dd = sv4[i] + sv4[2 + i]
+            phi, phid = y[2 + i], y[6 + i]
+            s, c = math.sin(phi), math.cos(phi)
+            px, pz = y[0] + d * s, y[1] - d * c
+            vx = y[4] + dd * s + d * c * phid
+            vz = y[5] - dd * c + d * s * phid
+            delta = -(px * self.nx + pz * self.nz)
+            fn = self.k * delta - self.c * (vx * self.nx + vz * self.nz)
+            modes.append(delta > 0 and fn > 0)
+        return modes
+
+    def integrate(
+        self, slides: Slides, t_samples: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate from the current time to ``t_samples[-1]``; values at each sample.
+
+        Returns q, qd (n, NQ), grf (n, 2, 2) and joint forces (n, 4) at the sample times.
+        """
+        t_samples = np.asarray(t_samples, dtype=float)
+        n = len(t_samples)
+        ys = np.empty((n, 8))
+        modes_at = np.empty((n, 2), dtype=bool)
+        t_end = float(t_samples[-1])
+        idx = 0
+        modes = self._initial_modes(self.t, self.y, slides)
+        while idx < n and t_samples[idx] <= self.t + 1e-15:
+            ys[idx], modes_at[idx] = self.y, modes
+            idx += 1
+        max_step = 0.02
+        while self.t < t_end - 1e-15:
+            sol = solve_ivp(
+                self._rhs(slides, modes), (self.t, t_end), self.y, method="DOP853",
+                rtol=self.rtol, atol=self.atol, dense_output=True,
+                events=self._guards(slides, modes) if self.contact_on else None,
+                max_step=max_step,
+            )
+            if sol.status < 0:
+                raise RuntimeError(f"reference integration failed at t={self.t:.6f}: {sol.message}")
+            t_stop = float(sol.t[-1])
+            j = idx
+            while j < n and t_samples[j] <= t_stop:
+                j += 1
+            if j > idx:
+                ys[idx:j] = sol.sol(t_samples[idx:j]).T
+                modes_at[idx:j] = modes
+            idx = j
+            self.y = sol.y[:, -1].copy()
+            self.t = t_stop
+            if sol.status == 1:  # a contact switch: flip that foot's branch
+                for i in (0, 1):
+                    if len(sol.t_events[i]):
+                        modes[i] = not modes[i]
+            if not np.all(np.isfinite(self.y)):
+                ys[idx:] = np.nan
+                break
+        return self._outputs(slides, t_samples, ys, modes_at)
+
+    def _outputs(self, slides, t_samples, ys, modes_at):
+        n = len(t_samples)
+        q = np.empty((n, NQ))
+        qd = np.empty((n, NQ))
+        grf = np.zeros((n, 2, 2))
+        jf = np.zeros((n, 4))
+        g = self.g
+        for r in range(n):
+            y = ys[r]
+            t = float(t_samples[r])
+            sp4, sv4, sa4 = slides(t)
+            q[r, :4], qd[r, :4] = y[:4], y[4:]
+            q[r, 4:], qd[r, 4:] = sp4, sv4
+            if not np.all(np.isfinite(y)):
+                grf[r] = np.nan
+                jf[r] = np.nan
+                continue
+            xdd, zdd, phidd, legs = self._accel(t, y, slides, modes_at[r])
+            for i in (0, 1):
+                S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid = legs[i]
+                grf[r, i] = fx, fz
+                hu = xdd * ux + zdd * uz  # ḧ·u
+                gu = g * (-uz)  # −g_vec·u = −(0,−g)·u
+                fu = fx * ux + fz * uz
+                foot_u = hu + dfdd - df * phid * phid
+                shank_u = hu + kdd - ds * phid * phid
+                jf[r, 2 + i] = self.mf * (foot_u + gu) - fu
+                jf[r, i] = self.ms * (shank_u + gu) + self.mf * (foot_u + gu) - fu
+        return q, qd, grf, jf
+
+    # --- the two ways the driver advances an engine --------------------------------------
+    def advance(self, program, t_samples: np.ndarray):
+        """Integrate the gait ``program`` (a JointProgram) to the sample times."""
+        out = self.integrate(program, t_samples)
+        self.slides_pos, self.slides_vel, _ = program(self.t)
+        self._last_grf, self._last_jf = out[2][-1], out[3][-1]
+        return out
+
+    def step(self, target_pos, target_vel, foot_forces) -> None:
+        """Advance one dt with the slides on a cubic Hermite to the targets.
+
+        The shared law acts continuously inside the step; ``foot_forces`` is not used.
+        """
+        dt = self.setup.dt
+        t0 = self.t
+        p0, v0 = self.slides_pos.copy(), self.slides_vel.copy()
+        p1, v1 = np.asarray(target_pos, float), np.asarray(target_vel, float)
+
+        def hermite(t: float):
+            s = (t - t0) / dt
+            h00, h10, h01, h11 = 2*s**3 - 3*s**2 + 1, s**3 - 2*s**2 + s, -2*s**3 + 3*s**2, s**3 - s**2
+            d00, d10, d01, d11 = 6*s**2 - 6*s, 3*s**2 - 4*s + 1, -6*s**2 + 6*s, 3*s**2 - 2*s
+            a00, a10, a01, a11 = 12*s - 6, 6*s - 4, -12*s + 6, 6*s - 2
+            pos = h00 * p0 + h10 * dt * v0 + h01 * p1 + h11 * dt * v1
+            vel = (d00 * p0 + d10 * dt * v0 + d01 * p1 + d11 * dt * v1) / dt
+            acc = (a00 * p0 + a10 * dt * v0 + a01 * p1 + a11 * dt * v1) / dt**2
+            return pos, vel, acc
+
+        _, _, grf, jf = self.integrate(hermite, np.array([t0, t0 + dt]))
+        self.slides_pos, self.slides_vel = p1.copy(), v1.copy()
+        self._last_grf, self._last_jf = grf[0], jf[0]
