@@ -2,13 +2,19 @@
 
 The model, built from the spec in code (``dartpy.dynamics.Skeleton``):
 
-* root: a ``TranslationalJoint2D`` in the world x–z plane (``setArbitraryPlane(x, z)``,
-  so its two DOFs are x then z; the default plane is x–y) carrying the torso point mass
-  (a :data:`POINT_INERTIA` moment: DART warns on a zero one and the body cannot rotate
-  anyway). A ``PlanarJoint`` on a point mass would be ill-conditioned.
-* per leg: a passive ``RevoluteJoint`` hip about −y (so a positive angle puts the foot
-  ahead, +x) carrying the thigh; a ``PrismaticJoint`` knee along the leg axis carrying the
-  shank; a ``PrismaticJoint`` ankle along the same axis carrying the foot. Every body
+* DART's frame: the model lives in DART's x–y plane, with DART y = our z (up) and gravity
+  along −y. Reason: in dartpy 6.20 ``TranslationalJoint2D.setZXPlane()`` and
+  ``setArbitraryPlane()`` move the joint's transform to the new plane but leave its
+  Jacobian on the default x–y plane (``getRelativeJacobian()`` is unchanged), so gravity
+  and forces along the plane's second axis are silently lost (a body under gravity in the
+  x–z plane does not fall). The default x–y plane is consistent, so the whole model is
+  rotated into it instead: our (x, z) is DART's (x, y); hinges about DART +z.
+* root: a ``TranslationalJoint2D`` (default x–y plane: DOFs x then y = our x, z) carrying
+  the torso point mass (a :data:`POINT_INERTIA` moment: DART warns on a zero one and the
+  body cannot rotate anyway). A ``PlanarJoint`` on a point mass would be ill-conditioned.
+* per leg: a passive ``RevoluteJoint`` hip about DART +z (so a positive angle puts the
+  foot ahead, +x) carrying the thigh; a ``PrismaticJoint`` knee along the leg axis carrying
+  the shank; a ``PrismaticJoint`` ankle along the same axis carrying the foot. Every body
   frame sits at the hip (the foot's at the foot point), joint axes point down the leg.
   The foot is a point mass given the tiny moment :data:`POINT_INERTIA` (DART warns on a
   zero one); the same amount is taken off the shank's own moment so each leg's inertia
@@ -46,8 +52,8 @@ from bipedbench.state import NQ
 
 #: kg m², the moment given to point masses (torso, foot): DART warns on zero moments
 POINT_INERTIA = 1e-6
-#: m, ground box size (x, y, z); its top face is the shifted ground plane
-GROUND_BOX = (200.0, 2.0, 1.0)
+#: m, ground box size along DART (x, y = our z, z = lateral); its top face is the ground
+GROUND_BOX = (200.0, 1.0, 2.0)
 
 _dyn = dartpy.dynamics
 
@@ -91,18 +97,18 @@ class DartEngine:
 
         skel = _dyn.Skeleton("biped")
         root, torso = skel.createTranslationalJoint2DAndBodyNodePair()
-        root.setArbitraryPlane(np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+        root.setXYPlane()  # the only plane whose Jacobian is right in dartpy 6.20
         root.setName("root")
         torso.setName("torso")
         torso.setInertia(_point_inertia(spec.torso_mass, np.zeros(3)))
-        down = np.array([0.0, 0.0, -1.0])
+        down = np.array([0.0, -1.0, 0.0])  # down the leg at zero angle (DART −y)
 
         thighs, shanks, feet = [], [], []
         self._hips, self._knees, self._ankles = [], [], []
         for i in (0, 1):
             j, b = skel.createRevoluteJointAndBodyNodePair(torso)
             j.setName(f"hip{i}")
-            j.setAxis(np.array([0.0, -1.0, 0.0]))
+            j.setAxis(np.array([0.0, 0.0, 1.0]))  # R_z(φ)·(0, −1) = (sin φ, −cos φ)
             b.setName(f"thigh{i}")
             b.setInertia(_inertia(spec.half_bar_mass, -spec.thigh_com, spec.half_bar_inertia))
             thighs.append(b)
@@ -123,7 +129,7 @@ class DartEngine:
             j.setAxis(down)
             # the foot frame at the foot point: joint frame s0 down the leg from the hip
             tf = j.getTransformFromParentBodyNode()
-            tf.set_translation(np.array([0.0, 0.0, -spec.foot_offset]))
+            tf.set_translation(spec.foot_offset * down)
             j.setTransformFromParentBodyNode(tf)
             b.setName(f"foot{i}")
             b.setInertia(_point_inertia(spec.foot_mass, np.zeros(3)))
@@ -152,16 +158,20 @@ class DartEngine:
         # the (x, z) command slots of the root stay 0: PASSIVE ignores them, a fixed hip
         # (VELOCITY) is held at zero velocity; the hips' slots (PASSIVE) are ignored
         self._cmd = np.zeros(NQ)
+        self._cmd_tail = self._cmd[4:]  # a view: the slides' velocity commands
 
         world = dartpy.simulation.World("bipedbench")
         opts = world.getDeactivationOptions()
         opts.mEnabled = False
         world.setDeactivationOptions(opts)
-        world.setGravity(np.array([0.0, 0.0, -spec.gravity]))
+        world.setGravity(np.array([0.0, -spec.gravity, 0.0]))
         world.addSkeleton(skel)
         world.setTimeStep(self.dt)
         self._world = world
 
+        self._jf = np.zeros(4)
+        #: shank0, shank1, foot0, foot1 when joint forces must come from body wrenches
+        self._slide_bodies = (*shanks, *feet) if self._mode == "native" else None
         self._grf = np.zeros((2, 2))
         self._grf_valid = True
         self._foot_names: dict[str, int] = {}
@@ -169,7 +179,6 @@ class DartEngine:
             self._build_native_contact(spec)
         elif self._mode not in ("shared", "off"):
             raise ValueError(f"unknown contact mode '{self._mode}'")
-        self._zero3 = np.zeros(3)
         self._f3 = [np.zeros(3), np.zeros(3)]
         self._q: np.ndarray | None = None
         self._qd: np.ndarray | None = None
@@ -186,14 +195,14 @@ class DartEngine:
             self._foot_names[f"foot{i}_sphere"] = i
         alpha = self.setup.ground.slope
         nx, nz = -math.sin(alpha), math.cos(alpha)
-        half = GROUND_BOX[2] / 2.0
+        half = GROUND_BOX[1] / 2.0
         # top face through -r·n (native penetration of the sphere = δ of the foot point)
-        centre = -(spec.foot_radius + half) * np.array([nx, 0.0, nz])
+        centre = -(spec.foot_radius + half) * np.array([nx, nz, 0.0])
         ground = _dyn.Skeleton("ground")
         weld, body = ground.createWeldJointAndBodyNodePair()
         tf = weld.getTransformFromParentBodyNode()
-        c, s = math.cos(-alpha), math.sin(-alpha)
-        tf.set_rotation(np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]))  # R_y(-α)
+        c, s = math.cos(alpha), math.sin(alpha)
+        tf.set_rotation(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))  # R_z(α)
         tf.set_translation(centre)
         weld.setTransformFromParentBodyNode(tf)
         node = body.createShapeNode(_dyn.BoxShape(np.array(GROUND_BOX)), "ground_box")
@@ -218,19 +227,17 @@ class DartEngine:
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
         q, qd = self.get_state()
+        x, z, p0, p1, k0, k1, a0, a1 = q.tolist()
+        vx, vz, w0, w1, kd0, kd1, ad0, ad1 = qd.tolist()
         s0 = self._s0
-        pos = np.empty((2, 2))
-        vel = np.empty((2, 2))
-        for i in (0, 1):
-            phi = q[2 + i]
-            s = s0 + q[4 + i] + q[6 + i]
-            sd = qd[4 + i] + qd[6 + i]
-            sp, cp = math.sin(phi), math.cos(phi)
-            w = qd[2 + i]
-            pos[i, 0] = q[0] + s * sp
-            pos[i, 1] = q[1] - s * cp
-            vel[i, 0] = qd[0] + sd * sp + s * cp * w
-            vel[i, 1] = qd[1] - sd * cp + s * sp * w
+        sa, ca, sb, cb = math.sin(p0), math.cos(p0), math.sin(p1), math.cos(p1)
+        s_a, s_b = s0 + k0 + a0, s0 + k1 + a1
+        sd_a, sd_b = kd0 + ad0, kd1 + ad1
+        pos = np.array(((x + s_a * sa, z - s_a * ca), (x + s_b * sb, z - s_b * cb)))
+        vel = np.array((
+            (vx + sd_a * sa + s_a * ca * w0, vz - sd_a * ca + s_a * sa * w0),
+            (vx + sd_b * sb + s_b * cb * w1, vz - sd_b * cb + s_b * sb * w1),
+        ))
         return pos, vel
 
     def step(
@@ -238,16 +245,17 @@ class DartEngine:
     ) -> None:
         skel = self._skel
         q = self._q if self._q is not None else skel.getPositions()
-        cmd = self._cmd
-        cmd[4:] = (target_pos - q[4:]) * self._inv_dt
-        skel.setCommands(cmd)
+        tail = self._cmd_tail
+        np.subtract(target_pos, q[4:], out=tail)
+        tail *= self._inv_dt
+        skel.setCommands(self._cmd)
         if foot_forces is not None:
             f0, f1 = self._f3
-            f0[0], f0[2] = foot_forces[0, 0], foot_forces[0, 1]
-            f1[0], f1[2] = foot_forces[1, 0], foot_forces[1, 1]
-            z = self._zero3
-            self._feet[0].setExtForce(f0, z, False, True)
-            self._feet[1].setExtForce(f1, z, False, True)
+            f0[0], f0[1] = foot_forces[0, 0], foot_forces[0, 1]
+            f1[0], f1[1] = foot_forces[1, 0], foot_forces[1, 1]
+            # world-frame force at the foot body's origin, which is the foot point and its COM
+            self._feet[0].setExtForce(f0)
+            self._feet[1].setExtForce(f1)
             self._grf[:] = foot_forces
         self._world.step(False)
         self._q = self._qd = None
@@ -266,20 +274,32 @@ class DartEngine:
                     leg = names.get(obj.getShapeFrame().getName())
                     if leg is not None:
                         grf[leg, 0] += sign * f[0]
-                        grf[leg, 1] += sign * f[2]
+                        grf[leg, 1] += sign * f[1]
         return self._grf.copy()
 
     def joint_forces(self) -> np.ndarray:
-        """Forces of (knee0, knee1, ankle0, ankle1) over the last step, N, + = lengthening."""
-        return self._skel.getForces()[4:]
+        """Forces of (knee0, knee1, ankle0, ankle1) over the last step, N, + = lengthening.
+
+        Without contact constraints a kinematic joint's ``getForce`` is the force it
+        exerted. With native contact it misses the constraint part (it stays that of the
+        unconstrained forward dynamics), so the force is read from the wrench the joint
+        transmits to its child body (``getBodyForce``, child frame, which DART does update
+        with the constraint impulse / dt): its component along the slide axis (child −y).
+        """
+        if self._slide_bodies is None:
+            return self._skel.getForces()[4:]
+        out = self._jf
+        for k, body in enumerate(self._slide_bodies):
+            out[k] = -body.getBodyForce()[4]
+        return out.copy()
 
     def close(self) -> None:
         self._world.removeAllSkeletons()
 
 
-def _inertia(mass: float, com_z: float, moment: float) -> _dyn.Inertia:
-    """A body with its COM on the leg axis at z = com_z (body frame) and moment I about y."""
-    return _dyn.Inertia(mass, np.array([0.0, 0.0, com_z]), np.diag([moment, moment, moment]))
+def _inertia(mass: float, com_y: float, moment: float) -> _dyn.Inertia:
+    """A body with its COM on the leg axis at DART y = com_y and moment I (about DART z)."""
+    return _dyn.Inertia(mass, np.array([0.0, com_y, 0.0]), np.diag([moment, moment, moment]))
 
 
 def _point_inertia(mass: float, com: np.ndarray) -> _dyn.Inertia:

@@ -6,9 +6,11 @@ Entries are ``"package.module:Class"`` strings imported only when an engine is s
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import importlib
 import os
+import sys
 from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
@@ -40,13 +42,32 @@ class EngineEntry:
         """Import and return the adapter class (raises EngineUnavailable)."""
         module_name, _, attr = self.target.partition(":")
         try:
-            module = importlib.import_module(module_name)
+            with _stdout_to_stderr():
+                module = importlib.import_module(module_name)
             return getattr(module, attr)
         except Exception as err:  # noqa: BLE001 - a broken plugin must not break the rest
             hint = f"; install with: pip install '{self.install}'" if self.install else ""
             raise EngineUnavailable(
                 f"engine '{self.name}' is unavailable: {type(err).__name__}: {err}{hint}"
             ) from err
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send what native code prints at import (pybullet's banner) to stderr, keeping stdout clean."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _plugin_entries() -> list[EngineEntry]:

@@ -22,7 +22,8 @@ from bipedbench.engines.registry import get_engine
 from bipedbench.errors import Unsupported
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.state import NQ, PHI0, PHI1, X, Z
+from bipedbench.spec import Ground
+from bipedbench.state import NQ, PHI0, X, Z
 
 FALL_HIP_HEIGHT = 0.6  #: m, hip distance to the ground line below which the walker fell
 FALL_LEG_ANGLE = 1.2  #: rad, leg angle from vertical beyond which the walker fell
@@ -53,11 +54,11 @@ class Recording:
         return float(self.t[-1] + self.dt) if len(self.t) else 0.0
 
 
-def fall_reason(q: np.ndarray, scenario: Scenario) -> str | None:
+def fall_reason(q: np.ndarray, ground: Ground) -> str | None:
     """Why the state ``q`` counts as fallen or diverged, or None."""
     if not np.all(np.isfinite(q)):
         return "diverged: non-finite state"
-    nx, nz = scenario.ground.normal
+    nx, nz = ground.normal
     height = q[X] * nx + q[Z] * nz
     if height < FALL_HIP_HEIGHT:
         return f"fell: hip {height:.3f} m from the ground (< {FALL_HIP_HEIGHT} m)"
@@ -65,6 +66,64 @@ def fall_reason(q: np.ndarray, scenario: Scenario) -> str | None:
         if abs(q[PHI0 + leg]) > FALL_LEG_ANGLE:
             return f"fell: leg {leg} at {q[PHI0 + leg]:.3f} rad (beyond {FALL_LEG_ANGLE} rad)"
     return None
+
+
+@dataclass
+class Simulation:
+    """The raw output of :func:`simulate` (see :class:`Recording` for the fields)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    grf: np.ndarray
+    joint_force: np.ndarray
+    status: str
+    reason: str | None
+    wall_s: float
+
+
+def simulate(
+    cls: type, setup: SimSetup, program, q0: np.ndarray, qd0: np.ndarray, duration: float,
+    stop_on_fall: bool = True,
+) -> Simulation:
+    """Advance adapter ``cls`` built from ``setup`` from (q0, qd0) under ``program``.
+
+    ``program(t)`` gives the prescribed slides' (positions, velocities, accelerations).
+    An engine exception ends the run with status ``failed``; a non-finite state with
+    ``diverged``; a fall (when ``stop_on_fall``) with ``fell``.
+    """
+    n_steps = int(round(duration / setup.dt))
+    t = np.arange(n_steps) * setup.dt
+    q = np.full((n_steps, NQ), np.nan)
+    qd = np.full((n_steps, NQ), np.nan)
+    grf = np.zeros((n_steps, 2, 2))
+    jf = np.full((n_steps, 4), np.nan)
+    status, reason = "walking", None
+    wall0 = time.perf_counter()
+    adapter = None
+    try:
+        adapter = cls(setup)
+        adapter.set_state(q0, qd0)
+        loop = _run_continuous if Capability.CONTINUOUS in cls.capabilities else _run_stepped
+        n_done, reason = loop(adapter, program, setup, q, qd, grf, jf, stop_on_fall)
+        if reason is not None:
+            status = reason.partition(":")[0]
+    except Exception as err:  # noqa: BLE001 - an engine fault is a result, not a crash
+        status = "failed"
+        reason = f"{type(err).__name__}: {err}"
+        tb = traceback.extract_tb(err.__traceback__)
+        if tb:
+            reason += f" (at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})"
+        finite = np.all(np.isfinite(q), axis=1)
+        n_done = int(np.argmin(finite)) if not finite.all() else n_steps
+    finally:
+        if adapter is not None:
+            try:
+                adapter.close()
+            except Exception:  # noqa: BLE001 - closing a failed engine must not mask the fault
+                pass
+    return Simulation(t[:n_done], q[:n_done], qd[:n_done], grf[:n_done], jf[:n_done],
+                      status, reason, time.perf_counter() - wall0)
 
 
 def run(
@@ -86,58 +145,25 @@ def run(
     duration = scenario.duration if duration is None else duration
     if mode_capability(contact) not in cls.capabilities:
         raise Unsupported(f"engine '{cls.name}' has no {contact} contact")
-    n_steps = int(round(duration / dt))
     spec, ground = scenario.body, scenario.ground
     program = JointProgram(scenario.gait, spec, ground)
     q0, qd0 = initial if initial is not None else initial_state(
         spec, scenario.gait, ground, scenario.contact
     )
-
-    t = np.arange(n_steps) * dt
-    q = np.full((n_steps, NQ), np.nan)
-    qd = np.full((n_steps, NQ), np.nan)
-    grf = np.zeros((n_steps, 2, 2))
-    jf = np.full((n_steps, 4), np.nan)
-    status, reason = "walking", None
-    wall0 = time.perf_counter()
-    n_done = 0
-    adapter = None
-    try:
-        adapter = cls(SimSetup(spec, ground, scenario.contact, contact, dt))  # type: ignore[arg-type]
-        adapter.set_state(q0, qd0)
-        if Capability.CONTINUOUS in cls.capabilities:
-            n_done, reason = _run_continuous(adapter, program, scenario, t, q, qd, grf, jf,
-                                             stop_on_fall)
-        else:
-            n_done, reason = _run_stepped(adapter, program, scenario, contact, dt, q, qd, grf,
-                                          jf, stop_on_fall)
-        if reason is not None:
-            status = reason.partition(":")[0]
-    except Exception as err:  # noqa: BLE001 - an engine fault is a result, not a crash
-        status = "failed"
-        reason = f"{type(err).__name__}: {err}"
-        tb = traceback.extract_tb(err.__traceback__)
-        if tb:
-            reason += f" (at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})"
-        n_done = int(np.argmax(~np.isfinite(q[:, 0]))) if not np.all(np.isfinite(q[:, 0])) else len(t)
-    finally:
-        if adapter is not None:
-            try:
-                adapter.close()
-            except Exception:  # noqa: BLE001
-                pass
-    wall = time.perf_counter() - wall0
+    setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
+    sim = simulate(cls, setup, program, q0, qd0, duration, stop_on_fall)
     return Recording(
         engine=cls.name, engine_version=cls.engine_version(), scenario=scenario,
-        contact=contact, dt=dt, t=t[:n_done], q=q[:n_done], qd=qd[:n_done],
-        grf=grf[:n_done], joint_force=jf[:n_done], status=status, reason=reason, wall_s=wall,
+        contact=contact, dt=dt, t=sim.t, q=sim.q, qd=sim.qd, grf=sim.grf,
+        joint_force=sim.joint_force, status=sim.status, reason=sim.reason, wall_s=sim.wall_s,
     )
 
 
-def _run_stepped(adapter, program, scenario, contact, dt, q, qd, grf, jf, stop_on_fall):
+def _run_stepped(adapter, program, setup: SimSetup, q, qd, grf, jf, stop_on_fall):
     """The per-step loop for engines advanced one dt at a time."""
-    shared = contact == "shared"
-    law = ContactLaw(scenario.contact, scenario.ground) if shared else None
+    shared = setup.mode == "shared"
+    law = ContactLaw(setup.contact, setup.ground) if shared else None
+    dt = setup.dt
     check_every = max(1, int(round(CHECK_EVERY_S / dt)))
     report_jf = Capability.JOINT_FORCES in adapter.capabilities
     forces = np.zeros((2, 2)) if shared else None
@@ -146,7 +172,7 @@ def _run_stepped(adapter, program, scenario, contact, dt, q, qd, grf, jf, stop_o
         qn, qdn = adapter.get_state()
         q[n], qd[n] = qn, qdn
         if n % check_every == 0:
-            why = fall_reason(qn, scenario)
+            why = fall_reason(qn, setup.ground)
             if why is not None and (stop_on_fall or why.startswith("diverged")):
                 return n + 1, why
         if shared:
@@ -161,21 +187,24 @@ def _run_stepped(adapter, program, scenario, contact, dt, q, qd, grf, jf, stop_o
             grf[n] = adapter.foot_grf()
         if report_jf:
             jf[n] = adapter.joint_forces()
-    why = fall_reason(q[-1], scenario) if n_steps else None
+    why = fall_reason(q[-1], setup.ground) if n_steps else None
     return n_steps, why if (why and why.startswith("diverged")) else None
 
 
-def _run_continuous(adapter, program, scenario, t, q, qd, grf, jf, stop_on_fall):
+def _run_continuous(adapter, program, setup: SimSetup, q, qd, grf, jf, stop_on_fall):
     """Engines that integrate the program themselves, in chunks with fall checks."""
-    chunk = max(1, int(round(0.1 / scenario.dt)))
+    dt = setup.dt
+    t = np.arange(len(q)) * dt
+    chunk = max(1, int(round(0.1 / dt)))
+    check_every = max(1, int(round(CHECK_EVERY_S / dt)))
     for start in range(0, len(t), chunk):
         sl = slice(start, min(start + chunk, len(t)))
         q[sl], qd[sl], grf[sl], jf[sl] = adapter.advance(program, t[sl])
-        for n in range(sl.start, sl.stop, max(1, int(round(CHECK_EVERY_S / scenario.dt)))):
-            why = fall_reason(q[n], scenario)
-            if why is not None and (stop_on_fall or why.startswith("diverged")):
+        finite = np.all(np.isfinite(q[sl]), axis=1)
+        if not finite.all():
+            return sl.start + int(np.argmin(finite)) + 1, "diverged: non-finite state"
+        for n in range(sl.start, sl.stop, check_every):
+            why = fall_reason(q[n], setup.ground)
+            if why is not None and stop_on_fall:
                 return n + 1, why
-        if not np.all(np.isfinite(q[sl])):
-            bad = sl.start + int(np.argmax(~np.all(np.isfinite(q[sl]), axis=1)))
-            return bad + 1, "diverged: non-finite state"
     return len(t), None

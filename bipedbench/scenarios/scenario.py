@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from bipedbench.config import build, load_toml, num, parse_override, positive, replace_path, within
+from bipedbench.config import build, load_toml, num, parse_override, replace_path, within
 from bipedbench.errors import SpecError
 from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground

@@ -1,0 +1,154 @@
+"""The ``bipedbench`` command line.
+
+Bad input exits with status 2 and one line on stderr naming the field and the rule.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bipedbench.errors import BipedbenchError, SpecError
+
+
+def _positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a number") from None
+        if not value > 0 or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a finite number > 0")
+        return value
+    return parse
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="level", help="built-in name (level, slope) or a TOML path")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field, e.g. gait.v0=0.6 (repeatable)")
+
+
+def cmd_engines(args: argparse.Namespace) -> int:
+    from bipedbench.engines.registry import describe, entries
+
+    infos = [describe(name) for name in entries()]
+    if args.json:
+        print(json.dumps(infos, indent=2))
+        return 0
+    for info in infos:
+        state = info["version"] if info["available"] else f"unavailable ({info['reason']})"
+        print(f"{info['name']:<10} {info['source']:<10} {state}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from bipedbench.engines.registry import get_entry
+    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.trial import run_trial, save_trial
+
+    scen = load_scenario(args.scenario, args.overrides)
+    get_entry(args.engine)  # unknown engine -> error before anything runs
+    row, rec = run_trial(args.engine, scen, args.contact, args.dt, args.duration)
+    if args.out:
+        save_trial(Path(args.out), row, rec)
+    if args.json:
+        print(json.dumps(row))
+    else:
+        for key, value in row.items():
+            print(f"{key:>24}: {value}")
+    return 0 if row["status"] not in ("failed", "unavailable", "unsupported") else 1
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from bipedbench.scenarios.scenario import load_scenario
+
+    scen = load_scenario(args.scenario, args.overrides)
+    if args.format == "mjcf":
+        from bipedbench.export.mjcf import to_mjcf
+
+        text = to_mjcf(scen.body, scen.ground, "native", scen.dt)
+    else:
+        from bipedbench.export.urdf import to_urdf
+
+        text = to_urdf(scen.body)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text, encoding="utf-8")
+    print(f"wrote {args.format} to {out}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from bipedbench.compare import compare
+
+    return compare(
+        engines=args.engines, scenarios=args.scenarios, contacts=args.contact,
+        out=Path(args.out), duration=args.duration, overrides=args.overrides,
+    )
+
+
+def cmd_check_engine(args: argparse.Namespace) -> int:
+    from bipedbench.conformance import check_engine
+
+    return check_engine(args.engine, contacts=args.contact, as_json=args.json)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bipedbench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("engines", help="list the registered engines and their availability")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_engines)
+
+    p = sub.add_parser("run", help="run one scenario on one engine")
+    p.add_argument("--engine", default="reference")
+    _scenario_args(p)
+    p.add_argument("--contact", choices=("shared", "native"), default="shared")
+    p.add_argument("--dt", type=_positive_float("--dt"), default=None, help="s (scenario's if unset)")
+    p.add_argument("--duration", type=_positive_float("--duration"), default=None, help="s")
+    p.add_argument("--out", default=None, help="folder for trajectory.parquet and result.json")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("export", help="write the biped as MJCF or URDF")
+    p.add_argument("--format", choices=("mjcf", "urdf"), required=True)
+    p.add_argument("--out", required=True)
+    _scenario_args(p)
+    p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("compare", help="run every engine on the scenarios and tabulate")
+    p.add_argument("--engines", default=None, help="comma-separated (default: all available)")
+    p.add_argument("--scenarios", default="level,slope")
+    p.add_argument("--contact", default="shared,native")
+    p.add_argument("--duration", type=_positive_float("--duration"), default=None)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", default="reports")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")
+    p.add_argument("engine", help="registered name or package.module:Class")
+    p.add_argument("--contact", default="shared,native")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_check_engine)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except SpecError as err:
+        print(f"bipedbench: error: {err}", file=sys.stderr)
+        return 2
+    except BipedbenchError as err:
+        print(f"bipedbench: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

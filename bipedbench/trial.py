@@ -1,0 +1,91 @@
+"""One trial = one engine × scenario × contact mode run, summarized as a flat result row."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bipedbench.config import to_dict
+from bipedbench.engines.base import mode_capability
+from bipedbench.engines.registry import get_engine
+from bipedbench.errors import EngineUnavailable
+from bipedbench.reports.metrics import compute_metrics, trajectory_frame
+from bipedbench.scenarios.driver import Recording, run
+from bipedbench.scenarios.scenario import Scenario
+from bipedbench.spec import spec_hash
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
+    """The flat summary of one run (what ``run --json`` prints)."""
+    scen = rec.scenario
+    row = {
+        "engine": rec.engine, "engine_version": rec.engine_version, "scenario": scen.name,
+        "contact": rec.contact, "dt": rec.dt, "duration": scen.duration,
+        "spec_hash": spec_hash(scen.body, scen.ground, scen.contact, scen.gait),
+    }
+    row.update(metrics)
+    return {k: _clean(v) for k, v in row.items()}
+
+
+def run_trial(
+    engine: str, scenario: Scenario, contact: str, dt: float | None = None,
+    duration: float | None = None,
+) -> tuple[dict[str, Any], Recording | None]:
+    """Run one trial; an unavailable engine or missing capability is a row, not an error."""
+    base = {"engine": engine, "scenario": scenario.name, "contact": contact,
+            "dt": dt or scenario.dt, "duration": duration or scenario.duration}
+    try:
+        cls = get_engine(engine)
+    except EngineUnavailable as err:
+        return {**base, "status": "unavailable", "reason": str(err)}, None
+    if mode_capability(contact) not in cls.capabilities:
+        return {**base, "engine_version": cls.engine_version(), "status": "unsupported",
+                "reason": f"{engine} has no {contact} contact"}, None
+    if duration is not None or dt is not None:
+        overrides = {}
+        if duration is not None:
+            overrides["duration"] = duration
+        if dt is not None:
+            overrides["dt"] = dt
+        scenario = scenario.with_overrides(overrides)
+    rec = run(cls, scenario, contact)
+    return result_row(rec, compute_metrics(rec)), rec
+
+
+def atomic_write(path: Path, write) -> None:
+    """Write through a temporary file in the same folder, then rename over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_trial(out: Path, row: dict[str, Any], rec: Recording | None) -> None:
+    """``out/trajectory.parquet``, ``out/result.json`` and the resolved ``out/scenario.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    if rec is not None:
+        frame = trajectory_frame(rec)
+        atomic_write(out / "trajectory.parquet", lambda p: frame.to_parquet(p, index=False))
+        atomic_write(out / "scenario.json",
+                     lambda p: p.write_text(json.dumps(to_dict(rec.scenario), indent=2)))
+    atomic_write(out / "result.json", lambda p: p.write_text(json.dumps(row, indent=2)))

@@ -1,0 +1,1 @@
+"""Gait tuning: basic motion, step map, periodic orbits, search and the tuner."""

@@ -1,0 +1,209 @@
+"""The step map on the Poincaré section at clock phase 0, for any registered engine.
+
+Section: the clock at t = 0 (mod T_step), the legs relabelled so that the leg that is in
+stance at that phase is "leg 0". Because the ankle program has phase ω·t + ψ + iπ with
+ω = 2π·r/(2·T_step), after one T_step it has advanced by r·π: for an odd integer r
+(the paper's r = 3) leg 1's program at t = T_step is exactly leg 0's at t = 0, and the knee
+program (one stride per period) relabels the same way. So the map is autonomous.
+
+Section state (7,), the position along the ground dropped (the map is translation-invariant):
+
+    s = (h, φ0, φ1, ẋ, ż, φ̇0, φ̇1)
+
+with h the hip's distance from the ground line (m), the leg angles (rad), the hip's world
+velocity (m/s) and the leg rates (rad/s). The slides are not part of s: they are prescribed.
+
+The map is evaluated through the engine-agnostic driver
+(``run(engine, scenario, contact, dt, duration=T_step + dt, initial=..., stop_on_fall=False)``),
+with the engine's time step adjusted to ``T_step / round(T_step / dt)`` so that the
+section falls exactly on a step. The pseudo-engine ``"batch"`` evaluates it with the
+vectorized RK4 of :mod:`bipedbench.tuning.search` instead (fast, for seeding).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from bipedbench.scenarios.gait import Gait, JointProgram
+from bipedbench.scenarios.scenario import Scenario
+from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
+
+SECTION_NAMES = ("h", "phi0", "phi1", "xd", "zd", "phi0d", "phi1d")
+NS = len(SECTION_NAMES)
+#: samples per step period when the reference is run through the driver (it is adaptive:
+#: the sample spacing only sets where states are reported)
+REFERENCE_SAMPLES = 64
+
+
+def swap(s: np.ndarray) -> np.ndarray:
+    """Relabel the legs of a section state (leg 1 → stance)."""
+    s = np.asarray(s, float)
+    return s[..., [0, 2, 1, 3, 4, 6, 5]]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One evaluation of the step map."""
+
+    s_next: np.ndarray  #: (7,) section state one step later, relabelled
+    advance: float  #: m, hip displacement along the ground over the step
+    ok: bool  #: finite and not fallen at the end
+    status: str = ""
+    steps: int = 0  #: touchdowns of the other foot ahead, inside the step
+
+
+class StepMap:
+    """The step map of one scenario (gait parameters included) in one engine.
+
+    ``engine`` is a registered engine name (``"reference"``, ``"mujoco"``, …) or
+    ``"batch"``. ``dt`` defaults to the scenario's.
+    """
+
+    def __init__(self, engine: str, scenario: Scenario, contact: str = "shared",
+                 dt: float | None = None, n_per_step: int = 4000):
+        g = scenario.gait
+        r = g.ratio
+        if abs(r - round(r)) > 1e-12 or int(round(r)) % 2 != 1:
+            raise ValueError(f"the step map needs an odd integer ratio r (got {r}): only then are "
+                             "the programs relabelled after one T_step")
+        self.engine, self.scenario, self.contact = engine, scenario, contact
+        self.n_per_step = n_per_step
+        self.T = g.T_step
+        base_dt = scenario.dt if dt is None else dt
+        if engine == "reference":
+            self.dt = self.T / REFERENCE_SAMPLES
+        else:
+            self.dt = self.T / max(1, round(self.T / base_dt))
+        self.program = JointProgram(g, scenario.body, scenario.ground)
+
+    def with_gait(self, **changes: float) -> StepMap:
+        """The same map for a gait with some fields changed (e.g. psi, T_step)."""
+        scen = replace(self.scenario, gait=replace(self.scenario.gait, **changes))
+        base_dt = self.scenario.dt
+        return StepMap(self.engine, scen, self.contact, base_dt, self.n_per_step)
+
+    # --- section <-> full state ----------------------------------------------------------
+    def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The full (q, qd) at t = 0 for section state s, stance foot near along = 0."""
+        s = np.asarray(s, float)
+        spec, ground = self.scenario.body, self.scenario.ground
+        jp, jv, _ = self.program(0.0)
+        q, qd = np.zeros(NQ), np.zeros(NQ)
+        q[KNEE0:KNEE0 + 2], qd[KNEE0:KNEE0 + 2] = jp[:2], jv[:2]
+        q[ANKLE0:ANKLE0 + 2], qd[ANKLE0:ANKLE0 + 2] = jp[2:], jv[2:]
+        d0 = spec.foot_offset + jp[0] + jp[2]
+        alpha = ground.slope
+        along = -d0 * math.sin(s[1] - alpha)
+        (tx, tz), (nx, nz) = ground.tangent, ground.normal
+        q[X], q[Z] = along * tx + s[0] * nx, along * tz + s[0] * nz
+        q[PHI0], q[PHI1] = s[1], s[2]
+        qd[X], qd[Z], qd[PHI0], qd[PHI1] = s[3], s[4], s[5], s[6]
+        return q, qd
+
+    def section(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Section state of (q, qd), without relabelling."""
+        nx, nz = self.scenario.ground.normal
+        return np.array([q[X] * nx + q[Z] * nz, q[PHI0], q[PHI1], qd[X], qd[Z], qd[PHI0],
+                         qd[PHI1]])
+
+    def along(self, q: np.ndarray) -> float:
+        tx, tz = self.scenario.ground.tangent
+        return float(q[X] * tx + q[Z] * tz)
+
+    # --- the map ---------------------------------------------------------------------------
+    def step(self, s: np.ndarray) -> StepResult:
+        """One step of the map from s (through the driver, or the batch walker)."""
+        if self.engine == "batch":
+            return self.many(np.asarray(s, float)[None, :])[0]
+        from bipedbench.scenarios.driver import fall_reason, run
+
+        q0, qd0 = self.state(s)
+        rec = run(self.engine, self.scenario, self.contact, dt=self.dt,
+                  duration=self.T + self.dt, initial=(q0, qd0), stop_on_fall=False)
+        if len(rec.t) < 2 or abs(rec.t[-1] - self.T) > 1e-9 * max(1.0, self.T):
+            return StepResult(np.full(NS, np.nan), float("nan"), False, rec.status)
+        q1, qd1 = rec.q[-1], rec.qd[-1]
+        s1 = swap(self.section(q1, qd1))
+        ok = bool(np.all(np.isfinite(s1))) and fall_reason(q1, self.scenario) is None
+        return StepResult(s1, self.along(q1) - self.along(q0), ok, rec.status)
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        return self.step(s).s_next
+
+    def many(self, S: np.ndarray, workers: int | None = None) -> list[StepResult]:
+        """The map at many section states (m, 7): one batch, or a process pool."""
+        S = np.atleast_2d(np.asarray(S, float))
+        if self.engine == "batch":
+            return self._many_batch(S)
+        workers = workers or os.cpu_count() or 1
+        if workers == 1 or len(S) == 1:
+            return [self.step(s) for s in S]
+        with ProcessPoolExecutor(max_workers=min(workers, len(S))) as pool:
+            return list(pool.map(self.step, list(S)))
+
+    def _many_batch(self, S: np.ndarray, gaits: list[Gait] | None = None) -> list[StepResult]:
+        from bipedbench.tuning.search import FALL_HIP, FALL_LEG, BatchWalker
+
+        m = len(S)
+        gaits = gaits or [self.scenario.gait] * m
+        walker = BatchWalker(self.scenario.body, self.scenario.ground, self.scenario.contact,
+                             gaits)
+        Y0 = np.empty((8, m))
+        for j, s in enumerate(S):
+            q, qd = self.with_gait_obj(gaits[j]).state(s) if gaits[j] != self.scenario.gait \
+                else self.state(s)
+            Y0[:4, j], Y0[4:, j] = q[:4], qd[:4]
+        Y1 = walker.flow(Y0, self.n_per_step)
+        out = []
+        tx, tz = self.scenario.ground.tangent
+        for j in range(m):
+            q1 = np.zeros(NQ)
+            qd1 = np.zeros(NQ)
+            q1[:4], qd1[:4] = Y1[:4, j], Y1[4:, j]
+            s1 = swap(self.section(q1, qd1))
+            adv = (Y1[0, j] - Y0[0, j]) * tx + (Y1[1, j] - Y0[1, j]) * tz
+            ok = bool(np.all(np.isfinite(s1)) and s1[0] > FALL_HIP
+                      and abs(s1[1]) < FALL_LEG and abs(s1[2]) < FALL_LEG)
+            out.append(StepResult(s1, float(adv), ok, "batch"))
+        return out
+
+    def with_gait_obj(self, gait: Gait) -> StepMap:
+        return StepMap(self.engine, replace(self.scenario, gait=gait), self.contact,
+                       self.scenario.dt, self.n_per_step)
+
+    def evaluate(self, S: np.ndarray, gaits: list[Gait] | None = None,
+                 workers: int | None = None) -> list[StepResult]:
+        """The map at section states S (m, 7), each with its own gait (default: this one)."""
+        S = np.atleast_2d(np.asarray(S, float))
+        if gaits is None:
+            return self.many(S, workers)
+        if self.engine == "batch":
+            return self._many_batch(S, list(gaits))
+        maps = [self.with_gait_obj(g) if g != self.scenario.gait else self for g in gaits]
+        workers = workers or os.cpu_count() or 1
+        if workers == 1 or len(S) == 1:
+            return [mp.step(s) for mp, s in zip(maps, S, strict=True)]
+        with ProcessPoolExecutor(max_workers=min(workers, len(S))) as pool:
+            return list(pool.map(_step_task, maps, list(S)))
+
+
+def _step_task(mp: StepMap, s: np.ndarray) -> StepResult:
+    return mp.step(s)
+
+
+def mid_stance_section(scenario: Scenario, gait: Gait | None = None) -> np.ndarray:
+    """Section state of a gait's mid-stance initial condition (DESIGN §3)."""
+    from bipedbench.scenarios.gait import initial_state
+
+    gait = gait or scenario.gait
+    q, qd = initial_state(scenario.body, gait, scenario.ground, scenario.contact)
+    nx, nz = scenario.ground.normal
+    return np.array([q[X] * nx + q[Z] * nz, q[PHI0], q[PHI1], qd[X], qd[Z], qd[PHI0], qd[PHI1]])
+
+
+__all__ = ["NS", "SECTION_NAMES", "StepMap", "StepResult", "mid_stance_section", "swap"]

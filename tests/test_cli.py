@@ -1,0 +1,52 @@
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from bipedbench.cli import main
+
+RUN_KEYS = {
+    "engine", "engine_version", "scenario", "contact", "dt", "duration", "status", "steps",
+    "steps_before_fall", "step_period_s", "step_length_m", "speed_mps", "duty_factor",
+    "double_support_fraction", "theta_td_rad", "grf_peak1_bw", "grf_valley_bw", "grf_peak2_bw",
+    "rtf", "wall_s",
+}
+
+
+def test_run_json_and_trajectory(tmp_path, capsys):
+    assert main(["run", "--engine", "reference", "--duration", "0.3", "--json",
+                 "--out", str(tmp_path)]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert RUN_KEYS <= set(row)
+    assert row["status"] in ("walking", "fell", "diverged")
+    traj = pd.read_parquet(tmp_path / "trajectory.parquet")
+    for col in ["t", "x", "z", "phi0", "phi1", "len0", "len1", "grf0_x", "grf0_z", "grf1_x", "grf1_z"]:
+        assert col in traj
+    assert traj["t"].diff().max() <= 1e-3 + 1e-12
+    assert len(traj) == 3000
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["run", "--set", "gait.v0=abc"], "gait.v0 = 'abc': must be a number"),
+        (["run", "--engine", "mujco"], "did you mean 'mujoco'"),
+        (["run", "--scenario", "levle"], "did you mean 'level'"),
+        (["run", "--set", "ground.slope=2.0"], "ground.slope = 2.0: must be within ±0.5 rad"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err
+    assert len(err.splitlines()) == 1
+
+
+def test_engines_json_is_clean_json():
+    out = subprocess.run([sys.executable, "-m", "bipedbench.cli", "engines", "--json"],
+                         capture_output=True, text=True, check=True).stdout
+    infos = {d["name"]: d for d in json.loads(out)}
+    assert {"reference", "mujoco", "pybullet", "dart", "pymunk"} <= set(infos)
+    assert infos["reference"]["available"]
