@@ -31,6 +31,15 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario field, e.g. gait.v0=0.6 (repeatable)")
 
 
+def _parallel_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (with --executor dask)")
+    p.add_argument("--timeout", type=_positive_float("--timeout"), default=900.0,
+                   help="s per trial before it is killed and reported as timeout")
+    p.add_argument("--force", action="store_true", help="recompute trials found in the cache")
+
+
 def cmd_engines(args: argparse.Namespace) -> int:
     from bipedbench.engines.registry import describe, entries
 
@@ -87,6 +96,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return compare(
         engines=args.engines, scenarios=args.scenarios, contacts=args.contact,
         out=Path(args.out), duration=args.duration, overrides=args.overrides,
+        workers=args.workers, csv=args.csv, force=args.force, timeout=args.timeout,
+        executor=args.executor, scheduler=args.scheduler,
     )
 
 
@@ -127,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive_float("--duration"), default=None)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default="reports")
+    p.add_argument("--csv", action="store_true", help="also write results.csv")
+    _parallel_args(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")

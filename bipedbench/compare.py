@@ -1,18 +1,28 @@
-"""The default comparison: every engine × scenario × contact mode, tabulated side by side."""
+"""The default comparison: every engine × scenario × contact mode, tabulated and reported.
+
+Writes under ``out`` (default ``reports/``): ``index.html`` (self-contained report),
+``results.parquet`` (tidy: one row per trial × metric), ``results.csv`` (one row per trial,
+with ``--csv``), and per trial ``trials/<engine>-<scenario>-<contact>/`` with the trajectory.
+"""
 
 from __future__ import annotations
 
-import os
+import json
+import re
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 from tqdm import tqdm
 
-from bipedbench.engines.registry import describe, entries
-from bipedbench.scenarios.scenario import load_scenario
+import bipedbench
+from bipedbench.engines.registry import describe, entries, get_engine
+from bipedbench.parallel import default_workers, run_tasks
+from bipedbench.reports.html import trial_key, write_report
+from bipedbench.reports.payload import plot_payload
+from bipedbench.scenarios.scenario import Scenario, load_scenario
+from bipedbench.spec import spec_hash
 from bipedbench.trial import atomic_write, run_trial, save_trial
 
 ID_COLUMNS = ["engine", "engine_version", "scenario", "contact", "dt", "spec_hash", "status"]
@@ -22,22 +32,47 @@ SUMMARY_COLUMNS = [
 ]
 
 
+def trial_folder(out: Path, engine: str, scen: Scenario, contact: str) -> Path:
+    """The cache folder of one trial: named by what it is and by the hash of everything it depends on.
+
+    The hash covers the resolved scenario (spec, ground, contact law, gait, duration, dt), the
+    engine and its version, the contact mode and the bipedbench version.
+    """
+    try:
+        version = get_engine(engine).engine_version()
+    except Exception:  # noqa: BLE001 - an unavailable engine still gets a folder for its row
+        version = "unavailable"
+    key = spec_hash(scen, engine, version, contact, bipedbench.__version__)
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{engine}-{scen.name}-{contact}")[:80]
+    return out / "trials" / f"{safe}-{key}"
+
+
 def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
-           duration: float | None, out: str) -> dict[str, Any]:
+           duration: float | None, out: str, force: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One trial in a worker: its result row and plot payload, from the cache when finished before."""
     scen = load_scenario(scenario_name, overrides)
-    row, rec = run_trial(engine, scen, contact, None, duration)
-    save_trial(Path(out) / "trials" / f"{engine}-{scen.name}-{contact}", row, rec)
-    return row
+    if duration is not None:
+        scen = scen.with_overrides({"duration": duration})
+    folder = trial_folder(Path(out), engine, scen, contact)
+    done = folder / "result.json"
+    if done.exists() and (folder / "plots.json").exists() and not force:
+        row = json.loads(done.read_text())
+        return {**row, "cached": True}, json.loads((folder / "plots.json").read_text())
+    row, rec = run_trial(engine, scen, contact)
+    payload = plot_payload(rec) if rec is not None else {}
+    atomic_write(folder / "plots.json", lambda p: p.write_text(json.dumps(payload)))
+    save_trial(folder, row, rec)  # result.json is written last: it marks the trial finished
+    return {**row, "cached": False}, payload
 
 
 def tidy(rows: list[dict[str, Any]]) -> pd.DataFrame:
-    """One row per trial × metric (numeric metrics; status/reason stay in the id columns)."""
+    """One row per trial × numeric metric (status and reason stay with the trial's id)."""
     wide = pd.DataFrame(rows)
-    for col in ID_COLUMNS:
+    for col in [*ID_COLUMNS, "reason"]:
         if col not in wide:
             wide[col] = None
-    metric_cols = [c for c in wide.columns if c not in ID_COLUMNS + ["reason", "duration"]]
-    long = wide.melt(id_vars=ID_COLUMNS, value_vars=metric_cols, var_name="metric")
+    metric_cols = [c for c in wide.columns if c not in [*ID_COLUMNS, "reason", "duration"]]
+    long = wide.melt(id_vars=[*ID_COLUMNS, "reason"], value_vars=metric_cols, var_name="metric")
     long["value"] = pd.to_numeric(long["value"], errors="coerce")
     return long
 
@@ -45,10 +80,12 @@ def tidy(rows: list[dict[str, Any]]) -> pd.DataFrame:
 def compare(
     engines: str | None = None, scenarios: str = "level,slope", contacts: str = "shared,native",
     out: Path = Path("reports"), duration: float | None = None, overrides: list[str] | None = None,
-    workers: int | None = None,
+    workers: int | None = None, csv: bool = False, force: bool = False,
+    timeout: float | None = 900.0, executor: str = "local", scheduler: str | None = None,
 ) -> int:
-    """Run the comparison, write ``out/results.parquet`` (+ .csv) and print a summary."""
+    """Run the comparison and write the report; returns the exit status."""
     t0 = time.perf_counter()
+    out = Path(out)
     overrides = overrides or []
     names = engines.split(",") if engines else list(entries())
     infos = {n: describe(n) for n in names}
@@ -57,33 +94,46 @@ def compare(
     scen_names = [s for s in scenarios.split(",") if s]
     for s in scen_names:
         load_scenario(s, overrides)  # validate every input before anything runs
-    jobs = [(e, s, c) for s in scen_names for e in runnable for c in contacts.split(",")]
+    modes = [c for c in contacts.split(",") if c]
+    # the reference has the shared law only: it is the yardstick, not a native-contact engine
+    jobs = [(e, s, c) for s in scen_names for e in runnable for c in modes
+            if not (e == "reference" and c != "shared")]
     rows: list[dict[str, Any]] = []
-    workers = workers or os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {
-            pool.submit(_trial, e, s, overrides, c, duration, str(out)): (e, s, c)
-            for e, s, c in jobs
-        }
-        for fut in tqdm(as_completed(futures), total=len(futures), desc="compare", unit="trial"):
-            e, s, c = futures[fut]
-            try:
-                rows.append(fut.result())
-            except Exception as err:  # noqa: BLE001 - a crashed worker is a result
-                rows.append({"engine": e, "scenario": s, "contact": c, "status": "failed",
-                             "reason": f"{type(err).__name__}: {err}"})
+    payloads: dict[str, dict[str, Any]] = {}
+    workers = workers or default_workers()
+    tasks = [(e, s, overrides, c, duration, str(out), force) for e, s, c in jobs]
+    outcomes = run_tasks(_trial, tasks, workers, timeout, executor, scheduler)
+    for index, status, value in tqdm(outcomes, total=len(tasks), desc="compare", unit="trial"):
+        e, s, c = jobs[index]
+        if status == "ok":
+            row, payload = value
+        else:  # the worker crashed, hung or raised: the fault is the result
+            row = {"engine": e, "scenario": s, "contact": c, "status": status, "reason": value}
+            payload = {}
+        rows.append(row)
+        payloads[trial_key(row)] = payload
     for name, reason in skipped.items():
-        rows.append({"engine": name, "status": "unavailable", "reason": reason})
-    rows.sort(key=lambda r: (str(r.get("scenario")), str(r.get("engine")), str(r.get("contact"))))
+        rows.append({"engine": name, "scenario": None, "contact": None, "status": "unavailable",
+                     "reason": reason})
+    rows.sort(key=lambda r: (str(r.get("scenario")), r.get("engine") != "reference",
+                             str(r.get("engine")), str(r.get("contact"))))
     wide = pd.DataFrame(rows)
-    long = tidy(rows)
-    atomic_write(out / "results.parquet", lambda p: long.to_parquet(p, index=False))
-    atomic_write(out / "results.csv", lambda p: wide.to_csv(p, index=False))
+    atomic_write(out / "results.parquet", lambda p: tidy(rows).to_parquet(p, index=False))
+    if csv:
+        atomic_write(out / "results.csv", lambda p: wide.to_csv(p, index=False))
+    settings = {
+        "engines": [i for i in infos.values() if i["available"]],
+        "scenarios": ", ".join(scen_names), "contact modes": ", ".join(modes),
+        "overrides": ", ".join(overrides) or "none",
+        "duration": f"{duration} s" if duration else "each scenario's own",
+        "workers": workers,
+    }
+    report = write_report(out, rows, payloads, settings)
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
-    with pd.option_context("display.width", 200, "display.max_columns", 30):
-        print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    with pd.option_context("display.width", 220, "display.max_columns", 30):
+        print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for name, reason in skipped.items():
         print(f"skipped {name}: {reason}")
-    print(f"wrote {out / 'results.parquet'} and {out / 'results.csv'} "
-          f"in {time.perf_counter() - t0:.1f} s wall")
+    print(f"report: {report}")
+    print(f"compare wall time: {time.perf_counter() - t0:.1f} s")
     return 0
