@@ -35,12 +35,17 @@ TOLERANCES: dict[str, tuple[float, str, str]] = {
     "reference_hip": (1e-3, "m", "max |hip x, z − reference| over the first 1.0 s (shared law)"),
     "reference_angles": (1e-3, "rad", "max |φ − reference| over the first 1.0 s"),
     "reference_grf_peaks": (2e-2, "rel", "max relative difference of the feet's vertical GRF peaks"),
-    "convergence_order": (0.9, "≥", "fitted order of the hip deviation vs dt over 4e-4 … 5e-5 s"),
+    "convergence_order": (0.9, "≥", "fitted order of the hip deviation vs dt (2e-4 … 5e-5 s)"),
     "determinism": (0.0, "", "max |run1 − run2| of two identical runs (bit-identical)"),
 }
 
 AGREEMENT_DURATION = 1.0
 CONVERGENCE_DTS = (4e-4, 2e-4, 1e-4, 5e-5)
+#: s, the order is judged over dt up to this: at 4e-4 the explicitly applied tanh friction of
+#: a loaded stance foot (dF/dv = μ·F_n/v_eps ≈ 4e4 N s/m on a few kg) has λ·dt ≈ 4 > 2 and
+#: chatters, so that point measures the law's stiffness, not the engine's order; it is still
+#: measured and shown.
+CONVERGENCE_FIT_MAX_DT = 2e-4
 
 
 @dataclass
@@ -250,11 +255,14 @@ def check_convergence(cls: type, mode: str) -> list[CheckResult]:
     if cls.name == "reference" or max(devs) < 1e-9:
         return [CheckResult("convergence_order", mode, "pass", float("inf"), TOLERANCES[
             "convergence_order"][0], "≥", f"deviations {devs} m: at the reference's own accuracy")]
-    order = float(np.polyfit(np.log(CONVERGENCE_DTS), np.log(devs), 1)[0])
+    dts = np.array(CONVERGENCE_DTS)
+    order_all = float(np.polyfit(np.log(dts), np.log(devs), 1)[0])
+    fit = dts <= CONVERGENCE_FIT_MAX_DT
+    order = float(np.polyfit(np.log(dts[fit]), np.log(np.array(devs)[fit]), 1)[0])
+    listing = ", ".join(f"{d:.2e} m @ {dt:g} s" for d, dt in zip(devs, dts, strict=True))
     return [_result("convergence_order", mode, order,
-                    "deviation " + ", ".join(f"{d:.2e} m @ {dt:g} s"
-                                             for d, dt in zip(devs, CONVERGENCE_DTS, strict=True)),
-                    higher_is_better=True)]
+                    f"deviation {listing}; order {order_all:.2f} over all, {order:.2f} over "
+                    f"dt <= {CONVERGENCE_FIT_MAX_DT:g} s", higher_is_better=True)]
 
 
 def check_determinism(cls: type, mode: str) -> list[CheckResult]:

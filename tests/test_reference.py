@@ -46,3 +46,11 @@ def test_joint_forces_hold_the_legs_up_in_stance():
     f_ankle0 = rec.joint_force[0, 2]
     # the ankle pushes the resting foot away from the hip (+) with about GRF − m_f g
     assert f_ankle0 == pytest.approx(spec.body_weight - spec.foot_mass * spec.gravity, rel=0.2)
+
+
+def test_solution_does_not_depend_on_the_sampling_step():
+    """Sampling is dense output; a brief touch-and-go must not slip between integrator steps."""
+    scen = load_scenario("level")
+    a = run("reference", scen, "shared", dt=1e-4, duration=1.0)
+    b = run("reference", scen, "shared", dt=2.5e-5, duration=1.0)
+    assert np.max(np.abs(a.q[:, :4] - b.q[::4][: len(a.t), :4])) < 1e-8

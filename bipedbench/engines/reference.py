@@ -33,6 +33,9 @@ Slides = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 RTOL = 1e-10
 ATOL = 1e-12
+#: s, largest integrator step: small enough that a brief touch-and-go of a foot (a few ms)
+#: cannot open and close between two steps, where the sign-change event test would miss it
+MAX_STEP = 5e-4
 
 
 class ReferenceEngine:
@@ -232,7 +235,7 @@ class ReferenceEngine:
         while idx < n and t_samples[idx] <= self.t + 1e-15:
             ys[idx], modes_at[idx] = self.y, modes
             idx += 1
-        max_step = 0.02
+        max_step = MAX_STEP
         while self.t < t_end - 1e-15:
             sol = solve_ivp(
                 self._rhs(slides, modes), (self.t, t_end), self.y, method="DOP853",
