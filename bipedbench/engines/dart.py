@@ -33,7 +33,8 @@ The slide velocity after a step is that mean rate, which differs from the progra
 forces at the end of the step, and with them the force the kinematic slides exerted.
 Every input is therefore overwritten each step instead: the commands, and the foot
 forces with ``setExtForce`` (not ``addExtForce``). Deactivation (sleeping) is switched
-off: it is on by default and would freeze a slow walker.
+off: it is on by default and may freeze a slow walker (with commands set every step DART
+counts the skeleton as disturbed, so no freeze was seen here; off costs nothing).
 
 Contact: ``shared`` has no collision shapes at all and applies the harness's foot force
 at the foot body's origin (the foot point); ``native`` gives the feet spheres and adds a
@@ -72,13 +73,14 @@ class DartEngine:
     })
     native_mapping = (
         NativeMapping("k", False, "rigid LCP contact (BoxedLcpConstraintSolver): no stiffness"),
-        NativeMapping("c", False, "rigid LCP contact: no damping (penetration is removed by "
-                                  "DART's fixed error-reduction velocity, not settable "
-                                  "from dartpy)"),
+        NativeMapping("c", False, "rigid LCP contact: no damping; a touchdown is one "
+                                  "inelastic impulse (GRF spikes of 1e2-1e3 BW over one "
+                                  "step) and penetration is removed by DART's internal "
+                                  "error reduction (not settable from dartpy)"),
         NativeMapping("mu", True, "DynamicsAspect.setFrictionCoeff(mu) on foot spheres and "
-                                  "ground (DART combines the two by min: = mu)"),
-        NativeMapping("v_eps", False, "exact Coulomb cone in the LCP (boxed friction): no "
-                                      "regularization"),
+                                  "ground (DART takes the min of the two: = mu, measured)"),
+        NativeMapping("v_eps", False, "exact Coulomb friction in the boxed LCP (a sliding "
+                                      "foot has |F_t| = mu F_n): no regularization"),
         NativeMapping("restitution", True, "DynamicsAspect.setRestitutionCoeff(0) on foot "
                                            "spheres and ground"),
     )
@@ -152,6 +154,7 @@ class DartEngine:
         if setup.fixed_hip:
             # a kinematic root commanded to zero velocity pins the hip where set_state put it
             root.setActuatorType(_dyn.ActuatorType.VELOCITY)
+        skel.disableSelfCollisionCheck()  # the two foot spheres pass each other in the plane
         self._root = root
         self._skel = skel
         self._feet = feet
@@ -220,13 +223,18 @@ class DartEngine:
         self._q = self._qd = None
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
+        q, qd = self._state()
+        return q.copy(), qd.copy()
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state after the last step, read from DART once and cached (not to be mutated)."""
         if self._q is None:
             self._q = self._skel.getPositions()
             self._qd = self._skel.getVelocities()
-        return self._q, self._qd
+        return self._q, self._qd  # type: ignore[return-value]
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        q, qd = self.get_state()
+        q, qd = self._state()
         x, z, p0, p1, k0, k1, a0, a1 = q.tolist()
         vx, vz, w0, w1, kd0, kd1, ad0, ad1 = qd.tolist()
         s0 = self._s0
@@ -244,7 +252,7 @@ class DartEngine:
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
     ) -> None:
         skel = self._skel
-        q = self._q if self._q is not None else skel.getPositions()
+        q = self._state()[0]
         tail = self._cmd_tail
         np.subtract(target_pos, q[4:], out=tail)
         tail *= self._inv_dt
