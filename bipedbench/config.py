@@ -31,12 +31,22 @@ class Rule:
     ok: Callable[[float], bool]
 
 
-def positive() -> Rule:
-    return Rule("must be a finite number > 0", lambda v: math.isfinite(v) and v > 0)
+def positive(hi: float | None = None, unit: str = "") -> Rule:
+    """A number > 0 (and <= hi when given)."""
+    if hi is None:
+        return Rule("must be a finite number > 0", lambda v: math.isfinite(v) and v > 0)
+    u = f" {unit}" if unit else ""
+    return Rule(f"must be a finite number in (0, {hi:g}]{u}",
+                lambda v: math.isfinite(v) and 0 < v <= hi)
 
 
-def nonnegative() -> Rule:
-    return Rule("must be a finite number >= 0", lambda v: math.isfinite(v) and v >= 0)
+def nonnegative(hi: float | None = None, unit: str = "") -> Rule:
+    """A number >= 0 (and <= hi when given)."""
+    if hi is None:
+        return Rule("must be a finite number >= 0", lambda v: math.isfinite(v) and v >= 0)
+    u = f" {unit}" if unit else ""
+    return Rule(f"must be a finite number in [0, {hi:g}]{u}",
+                lambda v: math.isfinite(v) and 0 <= v <= hi)
 
 
 def finite() -> Rule:

@@ -24,17 +24,17 @@ from bipedbench.errors import SpecError
 class BipedSpec:
     """Masses, lengths and inertias of the biped (DESIGN §1)."""
 
-    torso_mass: float = num(28.3, positive(), "kg, point mass at the hip")
-    leg_mass: float = num(7.85, positive(), "kg, uniform bar")
-    leg_length: float = num(1.0, positive(), "m, hip to leg end")
-    leg_com: float = num(0.5, positive(), "m, bar COM below the hip")
-    foot_mass: float = num(1.2, positive(), "kg, point mass on the ankle slide")
-    foot_offset: float = num(0.95, positive(), "m, foot distance from the hip at neutral (s0)")
+    torso_mass: float = num(28.3, positive(1e4, "kg"), "kg, point mass at the hip")
+    leg_mass: float = num(7.85, positive(1e4, "kg"), "kg, uniform bar")
+    leg_length: float = num(1.0, positive(100.0, "m"), "m, hip to leg end")
+    leg_com: float = num(0.5, positive(100.0, "m"), "m, bar COM below the hip")
+    foot_mass: float = num(1.2, positive(1e4, "kg"), "kg, point mass on the ankle slide")
+    foot_offset: float = num(0.95, positive(100.0, "m"), "m, foot distance from the hip at neutral (s0)")
     leg_inertia_with_foot: float = num(
-        0.8549, positive(), "kg m^2, leg+foot about their combined COM at neutral (Table 1)"
+        0.8549, positive(1e6, "kg m^2"), "kg m^2, leg+foot about their combined COM at neutral (Table 1)"
     )
-    foot_radius: float = num(0.05, positive(), "m, collision sphere for native contact")
-    gravity: float = num(9.81, positive(), "m/s^2")
+    foot_radius: float = num(0.05, positive(1.0, "m"), "m, collision sphere for native contact")
+    gravity: float = num(9.81, positive(100.0, "m/s^2"), "m/s^2")
 
     def __post_init__(self) -> None:
         if self.leg_com >= self.leg_length:
@@ -149,14 +149,10 @@ class Ground:
 class ContactParams:
     """The shared contact law's parameters (DESIGN §2), also the target of native mapping."""
 
-    k: float = num(2.0e5, positive(), "N/m, normal stiffness")
-    c: float = num(3.0e3, nonnegative(), "N s/m, normal damping")
-    mu: float = num(0.9, nonnegative(), "Coulomb friction coefficient")
-    v_eps: float = num(0.01, positive(), "m/s, tanh regularization of friction")
-
-    def __post_init__(self) -> None:
-        if self.mu > 10:
-            raise SpecError("mu", self.mu, "must be <= 10")
+    k: float = num(2.0e5, positive(1e10, "N/m"), "N/m, normal stiffness")
+    c: float = num(3.0e3, nonnegative(1e8, "N s/m"), "N s/m, normal damping")
+    mu: float = num(0.9, nonnegative(10.0), "Coulomb friction coefficient")
+    v_eps: float = num(0.01, positive(10.0, "m/s"), "m/s, tanh regularization of friction")
 
 
 def spec_hash(*parts: object) -> str:

@@ -27,7 +27,7 @@ def test_derived_quantities_match_table_1():
 @pytest.mark.parametrize(
     ("override", "needle"),
     [
-        ("body.leg_mass=-1", "body.leg_mass = -1.0: must be a finite number > 0"),
+        ("body.leg_mass=-1", "body.leg_mass = -1.0: must be a finite number in (0, 10000] kg"),
         ("body.foot_offset=1.2", "body.foot_offset = 1.2: must be <= leg_length"),
         ("ground.slope=2.0", "ground.slope = 2.0: must be within ±0.5 rad"),
         ("gait.v0=nan", "gait.v0"),

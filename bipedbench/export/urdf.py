@@ -34,6 +34,9 @@ FOOT_LINKS = ("foot0", "foot1")
 # generous slide ranges: the URDF needs limits on prismatic joints, these never bind
 _ROOT_X_RANGE = 1.0e4  # m
 _ROOT_Z_RANGE = 1.0e3  # m
+#: kg m², a thin bar's inertia about its own axis: ideally 0, but tools such as MuJoCo
+#: demand positive eigenvalues; it never matters in the plane (no rotation about the leg axis)
+_AXIAL = 1.0e-9
 
 
 def _f(v: float) -> str:
@@ -77,12 +80,25 @@ def _joint(
     )
 
 
-def to_urdf(spec: BipedSpec, name: str = "bipedbench_biped") -> str:
-    """The URDF text of the biped described by ``spec`` (SI units)."""
+def to_urdf(spec: BipedSpec, name: str = "bipedbench_biped", regularize: float = 0.0) -> str:
+    """The URDF text of the biped described by ``spec`` (SI units).
+
+    With ``regularize = 0`` (the default, what PyBullet loads) the masses and inertias are
+    exactly the spec's: massless ``base``/``slide_x``, zero-inertia point masses. Some tools
+    reject a moving massless link or a zero inertia (MuJoCo: "mass and inertia of moving
+    bodies must be larger than mjMINVAL"); for them pass e.g. ``regularize=1e-6``: slide_x
+    then gets that mass (taken off the torso, so the total and the x-motion's mass stay
+    exact; the z-motion's mass is short by it) and every zero principal inertia of a moving
+    link becomes ``regularize`` kg m².
+    """
+    if not regularize >= 0.0:
+        raise ValueError(f"regularize = {regularize!r}: must be >= 0")
+    eps = float(regularize)
     seg = {s[0]: s for s in spec.segments()}
     _, m_half, thigh_com, i_half = seg["thigh"]
     _, m_shank, shank_com, i_shank = seg["shank"]
-    _, m_foot, s0, _ = seg["foot"]
+    _, m_foot, s0, i_foot = seg["foot"]
+    i_point, axial = eps, max(eps, _AXIAL)
     slide = spec.leg_length  # the slides' range: never binds in a gait
     out = [
         '<?xml version="1.0"?>\n',
@@ -90,8 +106,8 @@ def to_urdf(spec: BipedSpec, name: str = "bipedbench_biped") -> str:
         f"{spec.total_mass!r} kg -->\n",
         f"<robot name={quoteattr(name)}>\n",
         _link("base", _inertial(0.0, 0.0, 0.0, 0.0, 0.0)),
-        _link("slide_x", _inertial(0.0, 0.0, 0.0, 0.0, 0.0)),
-        _link("torso", _inertial(spec.torso_mass, 0.0, 0.0, 0.0, 0.0)),
+        _link("slide_x", _inertial(eps, 0.0, i_point, i_point, i_point)),
+        _link("torso", _inertial(spec.torso_mass - eps, 0.0, i_point, i_point, i_point)),
         _joint("root_x", "prismatic", "base", "slide_x", "1 0 0",
                limit=(-_ROOT_X_RANGE, _ROOT_X_RANGE)),
         _joint("root_z", "prismatic", "slide_x", "torso", "0 0 1",
@@ -105,9 +121,9 @@ def to_urdf(spec: BipedSpec, name: str = "bipedbench_biped") -> str:
     )
     for i in (0, 1):
         out += [
-            _link(f"thigh{i}", _inertial(m_half, -thigh_com, i_half, i_half, 0.0)),
-            _link(f"shank{i}", _inertial(m_shank, -shank_com, i_shank, i_shank, 0.0)),
-            _link(f"foot{i}", _inertial(m_foot, 0.0, 0.0, 0.0, 0.0), sphere),
+            _link(f"thigh{i}", _inertial(m_half, -thigh_com, i_half, i_half, axial)),
+            _link(f"shank{i}", _inertial(m_shank, -shank_com, i_shank, i_shank, axial)),
+            _link(f"foot{i}", _inertial(m_foot, 0.0, *(max(i_foot, i_point),) * 3), sphere),
             _joint(f"hip{i}", "continuous", "torso", f"thigh{i}", "0 -1 0"),
             _joint(f"knee{i}", "prismatic", f"thigh{i}", f"shank{i}", "0 0 -1",
                    limit=(-slide, slide)),

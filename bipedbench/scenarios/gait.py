@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from bipedbench.config import num, positive, within
-from bipedbench.errors import SpecError
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
 
@@ -30,14 +29,10 @@ class Gait:
     A: float = num(0.0364, within(0.0, 0.2, "m"), "m, ankle sinusoid amplitude")
     T_step: float = num(1.035, within(0.1, 10.0, "s"), "s, step period of the clock")
     psi: float = num(0.0, within(-2 * math.pi, 2 * math.pi, "rad"), "rad, ankle phase")
-    ratio: float = num(3.0, positive(), "ankle frequency / stride frequency")
+    ratio: float = num(3.0, positive(20.0), "ankle frequency / stride frequency")
     theta: float = num(0.32, within(0.0, 1.0, "rad"), "rad, half inter-leg angle (knee program)")
     psi_knee: float = num(0.0, within(-2 * math.pi, 2 * math.pi, "rad"), "rad, knee phase")
     knee: bool = False
-
-    def __post_init__(self) -> None:
-        if self.ratio > 20:
-            raise SpecError("ratio", self.ratio, "must be <= 20")
 
 
 class JointProgram:

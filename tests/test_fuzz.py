@@ -1,0 +1,132 @@
+"""Property-based fuzzing of every input path: bad input is one clear line, never a traceback."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bipedbench.cli import main
+from bipedbench.errors import SpecError
+from bipedbench.scenarios.scenario import Scenario, load_scenario
+
+FUZZ = settings(max_examples=400, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+
+def _numeric_fields(cls=Scenario, prefix: str = "") -> list[str]:
+    out = []
+    for f in dataclasses.fields(cls):
+        path = f"{prefix}{f.name}"
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if dataclasses.is_dataclass(default):
+            out += _numeric_fields(type(default), path + ".")
+        elif isinstance(default, float):
+            out.append(path)
+    return out
+
+
+NUMERIC = _numeric_fields()
+KNOWN_TOP = {f.name for f in dataclasses.fields(Scenario)}
+
+bad_numbers = st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e300, 1e30, -1e30])
+wrong_types = st.one_of(
+    st.text(min_size=1, max_size=8).map(lambda s: f'"{s}"'),
+    st.just("true"), st.just("[1, 2]"), st.just("{a = 1}"), st.just("'x'"),
+)
+
+
+def _assert_contract(err: SpecError, field: str | None = None) -> None:
+    msg = str(err)
+    assert "\n" not in msg
+    assert ": " in msg and " = " in msg
+    if field is not None:
+        assert field in msg
+
+
+@FUZZ
+@given(field=st.sampled_from(NUMERIC), value=st.one_of(bad_numbers.map(repr), wrong_types))
+def test_invalid_override_values(field, value):
+    value = {"nan": "nan", "inf": "inf", "-inf": "-inf"}.get(value, value)
+    with pytest.raises(SpecError) as info:
+        load_scenario("level", [f"{field}={value}"])
+    _assert_contract(info.value, field)
+
+
+@FUZZ
+@given(field=st.sampled_from(NUMERIC), value=st.floats(allow_nan=False, allow_infinity=False))
+def test_any_finite_override_loads_or_names_its_field(field, value):
+    try:
+        scen = load_scenario("level", [f"{field}={value!r}"])
+    except SpecError as err:
+        _assert_contract(err)
+        return
+    assert isinstance(scen, Scenario)
+
+
+@FUZZ
+@given(key=st.from_regex(r"[a-z_]{1,10}(\.[a-z_]{1,10})?", fullmatch=True))
+def test_unknown_keys_suggest_or_list(key):
+    head = key.split(".")[0]
+    if head in KNOWN_TOP:
+        return  # a real field: covered above
+    with pytest.raises(SpecError) as info:
+        load_scenario("level", [f"{key}=1.0"])
+    _assert_contract(info.value)
+    assert "unknown key" in str(info.value)
+
+
+VALID = """name = "fuzz"
+duration = 2.0
+dt = 1e-4
+[ground]
+slope = 0.1
+[gait]
+v0 = 0.5
+A = 0.03
+knee = true
+[contact]
+k = 2e5
+[body]
+leg_mass = 7.85
+"""
+
+
+@FUZZ
+@given(cut=st.integers(min_value=0, max_value=len(VALID)),
+       junk=st.text(alphabet=st.characters(codec="utf-8"), max_size=12))
+def test_truncated_or_corrupted_toml(tmp_path_factory, cut, junk):
+    path = tmp_path_factory.mktemp("fuzz") / "s.toml"
+    text = VALID[:cut] + junk
+    path.write_text(text, encoding="utf-8")
+    try:
+        tomllib.loads(text)
+        parses = True
+    except tomllib.TOMLDecodeError:
+        parses = False
+    try:
+        load_scenario(path)
+    except SpecError as err:
+        _assert_contract(err)
+        if not parses:
+            assert "invalid TOML" in str(err) and "s.toml" in str(err)
+        return
+    assert parses
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(field=st.sampled_from(NUMERIC), value=bad_numbers)
+def test_cli_exit_status_2_and_one_line(field, value):
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        code = main(["run", "--engine", "reference", "--set", f"{field}={value!r}"])
+    assert code == 2
+    lines = err.getvalue().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bipedbench: error:") and field in lines[0]
