@@ -78,7 +78,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.format == "mjcf":
         from bipedbench.export.mjcf import to_mjcf
 
-        text = to_mjcf(scen.body, scen.ground, "native", scen.dt)
+        text = to_mjcf(scen.body, scen.ground, "native", scen.dt, contact=scen.contact)
     else:
         from bipedbench.export.urdf import to_urdf
 

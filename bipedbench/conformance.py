@@ -66,6 +66,10 @@ class HoldProgram:
         z = np.zeros(4)
         return z, z, z
 
+    def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = np.zeros((len(t), 4))
+        return z, z
+
 
 def _level_scenario() -> Scenario:
     return load_scenario("level")

@@ -35,7 +35,8 @@ def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
     scen = rec.scenario
     row = {
         "engine": rec.engine, "engine_version": rec.engine_version, "scenario": scen.name,
-        "contact": rec.contact, "dt": rec.dt, "duration": scen.duration,
+        "contact": rec.contact, "dt": rec.engine_dt or rec.dt, "sample_dt": rec.dt,
+        "duration": scen.duration,
         "spec_hash": spec_hash(scen.body, scen.ground, scen.contact, scen.gait),
     }
     row.update(metrics)

@@ -25,7 +25,7 @@ def test_run_json_and_trajectory(tmp_path, capsys):
     for col in ["t", "x", "z", "phi0", "phi1", "len0", "len1", "grf0_x", "grf0_z", "grf1_x", "grf1_z"]:
         assert col in traj
     assert traj["t"].diff().max() <= 1e-3 + 1e-12
-    assert len(traj) == 3000
+    assert len(traj) == 300
 
 
 @pytest.mark.parametrize(

@@ -17,8 +17,8 @@ class Tighter(ReferenceEngine):
 
 def test_tightening_tolerance_tenfold_changes_hip_by_less_than_1e_5_m():
     scen = load_scenario("level")
-    a = run("reference", scen, "shared", duration=1.0)
-    b = run(Tighter, scen, "shared", duration=1.0)
+    a = run("reference", scen, "shared", duration=1.0, record_dt=1e-4)
+    b = run(Tighter, scen, "shared", duration=1.0, record_dt=1e-4)
     assert a.status == b.status
     n = min(len(a.t), len(b.t))
     assert n == 10000
@@ -51,6 +51,6 @@ def test_joint_forces_hold_the_legs_up_in_stance():
 def test_solution_does_not_depend_on_the_sampling_step():
     """Sampling is dense output; a brief touch-and-go must not slip between integrator steps."""
     scen = load_scenario("level")
-    a = run("reference", scen, "shared", dt=1e-4, duration=1.0)
-    b = run("reference", scen, "shared", dt=2.5e-5, duration=1.0)
+    a = run("reference", scen, "shared", dt=1e-4, duration=1.0, record_dt=1e-4)
+    b = run("reference", scen, "shared", dt=2.5e-5, duration=1.0, record_dt=2.5e-5)
     assert np.max(np.abs(a.q[:, :4] - b.q[::4][: len(a.t), :4])) < 1e-8

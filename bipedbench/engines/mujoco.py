@@ -4,14 +4,20 @@ The model is :func:`bipedbench.export.mjcf.to_mjcf` (see its docstring for the b
 planar root = world slides x and z, hip hinges about −y (positive = foot ahead), knee and
 ankle slides along the leg axis, outward positive.
 
-* Integrator: ``discrete`` (MuJoCo ≥ 3.13/4.0): semi-implicit Euler whose velocity update is
-  solved in the effective metric M̂ = M + h·D + h²·K, with actuator position gains in K. The
-  slides' ``pid`` servos (position setpoint only, kv = 0) have h²·kp = 1e5 kg, so each step
-  lands a slide on its setpoint to within (load)/kp ≈ 1e-11 m while it carries its real load
-  (the servo force kp·(u − q⁺) is the slide's constraint force). The slide's velocity at the
-  end of a step is therefore the step's mean rate (target − q)/h, not ``target_vel`` (an
-  O(a·h/2) ≈ 1.5e-4 m/s difference; the semi-implicit position update cannot hit both).
-  Overwriting the slides' qpos/qvel instead would leave them carrying no load.
+* Integrator: ``discrete`` (MuJoCo ≥ 3.13): semi-implicit Euler whose velocity update and
+  constraint solve are one operation, with each constraint row's spring–damper evaluated at
+  the end of the step.
+* Prescribed slides: one joint equality row per slide whose target (``eq_data[i, 0]``) is set
+  to ``target_pos`` before each step; stiff (1e4/h² per unit mass, no damping, impedance
+  0.9999) so the slide lands on its target to ~1e-11 m every step while the row force
+  (``efc_force``, the first four rows) carries the real load: that is ``joint_forces()``. The
+  slide's velocity at the end of a step is the step's mean rate (target − q)/h, not
+  ``target_vel`` (an O(a·h/2) ≈ 1.5e-4 m/s difference in the walk: a semi-implicit position
+  update cannot hit both). Overwriting the slides' qpos/qvel instead would leave them carrying
+  no load. A ``pid`` servo (high kp, discrete integrator) tracks equally well, to 6e-13 m, but
+  its gain enters the integrator's effective metric and through it the contact regulariser,
+  making the native contact as stiff as the servo and configuration dependent; equality rows
+  do not touch the metric.
 * Joints: no damping, stiffness, armature, friction loss or limits; the hips are passive.
 * Point masses (torso, feet) carry an own inertia of 1e-11 kg m² (MuJoCo refuses a moving
   body without inertia); the torso never rotates and the feet add 1e-11 relative to a leg.
@@ -40,17 +46,16 @@ import numpy as np
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.export.mjcf import (
     CONTACT_IMPEDANCE,
+    SLIDES,
     NativeContact,
     foot_inv_weight,
     native_contact_params,
-    servo_gain,
     to_mjcf,
 )
 from bipedbench.state import NQ, X, Z
 
 #: MuJoCo joint names in the order of bipedbench.state.Q_NAMES
 JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
-SLIDES = ("knee0", "knee1", "ankle0", "ankle1")
 
 
 class MujocoEngine:
@@ -69,35 +74,50 @@ class MujocoEngine:
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = (
         NativeMapping(
             "k", True,
-            "pair solref[0] = −k·Â, solimp d0 = d_width = 1e-4 (MuJoCo's minimum impedance). "
-            "Direct-format solref is stiffness per unit effective mass, but with d → 0 the "
-            "row force tends to (stiffness·δ − damping·v_n)/Â where Â is MuJoCo's approximate "
-            "diagonal of the row, a model constant frozen at qpos0 (body_invweight0 of the foot, "
-            "0.0293 1/kg for the default spec; diagexact off), so it realises k in N/m "
-            "(relative error ~d·A/Â ≤ 1e-3, plus d·a0/Â ≈ 0.05 N). Evaluated implicitly at the "
-            "end of the step (discrete integrator); refsafe off so the row is as authored.",
+            "pair solref[0] = −k·Â with solimp d0 = d_width = 1e-4 (MuJoCo's minimum "
+            "impedance). Direct solref is a stiffness per unit (approximate) effective mass, "
+            "but as d → 0 the row force tends to (stiffness·δ − damping·v_n)/Â, and Â is the "
+            "compiler's approximate diagonal frozen at qpos0 (body_invweight0 of the foot: "
+            "0.360 1/kg for the default spec, 0.359 with a fixed hip; diagexact off), a model "
+            "constant, not the configuration's effective mass: so this is k in N/m (measured "
+            "static stiffness 2.0003e5 for 2e5). Evaluated at the end of the step (discrete "
+            "integrator: backward-Euler Kelvin–Voigt); refsafe off so the row is as authored; "
+            "geom/pair margin and gap 0 (contact only when penetrating). Holds only because "
+            "nothing enters the integrator's effective metric (slides are equality rows, no "
+            "servo gains, joint damping or armature): those would rescale Â.",
         ),
         NativeMapping(
             "c", True,
-            "pair solref[1] = −c·Â (same conversion as k): N s/m on the normal velocity, "
-            "implicit; the cone keeps the normal force ≥ 0 (no pulling), as in the shared law",
+            "pair solref[1] = −c·Â (same conversion as k): N s/m on the normal velocity at the "
+            "end of the step; the unilateral cone keeps the normal force ≥ 0 (never pulls), as "
+            "the shared law's max(0, ·)",
         ),
         NativeMapping(
             "mu", True,
-            "pair friction = (mu, mu), condim 3, elliptic cone (impratio 1): Coulomb limit "
-            "|F_t| ≤ mu·F_n",
+            "pair friction = (mu, mu, 0, 0, 0), condim 3, elliptic cone: Coulomb limit "
+            "|F_t| ≤ mu·F_n. Acts at the sphere's contact point, foot_radius below the foot "
+            "point and rolling with the leg: the tangential force has a lever arm s + r about "
+            "the hip and the slip velocity is v_foot,t + r·dφ/dt (the shared law: s and v_foot,t). "
+            "Not expressible: while sliding, MuJoCo's soft cone projects the friction demand "
+            "onto the cone in the regulariser's metric, which raises the normal force above "
+            "k·δ − c·v_n (the swing foot scuffing in at 1.5 m/s: 5.2 kN on the first step vs "
+            "1.7 kN for the shared law; impratio 1 would give 3.0 kN but let a stance foot creep "
+            "at cm/s, see v_eps)",
         ),
         NativeMapping(
             "v_eps", False,
-            "no tanh: friction rows are a viscous damper capped by the cone, "
-            "F_t = −c_t·v_t with |F_t| ≤ mu·F_n; solreffriction = (0, −c_t·Â) with "
-            "c_t = mu·BW/v_eps, the tanh law's slope at v_t = 0 for F_n = body weight "
-            "(exact slope only at that load; saturation at |v_t| = mu·F_n/c_t, linear not tanh)",
+            "no tanh: inside the cone the friction rows are a viscous damper, "
+            "F_t = −c_t·v_t (end of step), c_t = impratio·(c + h·k + d/(h·Â)); impratio is set "
+            "so that c_t = mu·BW/v_eps, the tanh law's slope at v_t = 0 for F_n = body weight "
+            "(other loads: same slope, so stiffer than tanh below BW, softer above; saturation "
+            "at |v_t| = mu·F_n/c_t, linear-then-capped instead of tanh); solreffriction damping "
+            "≫ 1/h so the rows' reference is 'stop within the step'",
         ),
         NativeMapping(
             "restitution", True,
-            "no separate coefficient: the impact follows from the same spring–damper and the "
-            "unilateral cone, as in the shared law (refsafe off: no row is replaced)",
+            "no coefficient: the impact follows from the same spring–damper and the "
+            "unilateral cone, as in the shared law (refsafe off: no row is replaced by "
+            "MuJoCo's zero-restitution row)",
         ),
     )
 
@@ -112,7 +132,8 @@ class MujocoEngine:
         self.native: NativeContact | None = None
         if self._native_mode:
             self.native = native_contact_params(
-                setup.contact, spec.body_weight, foot_inv_weight(spec, setup.dt)
+                setup.contact, spec.body_weight, foot_inv_weight(spec, setup.dt, setup.fixed_hip),
+                setup.dt,
             )
         self.xml = to_mjcf(
             spec, setup.ground, setup.mode, setup.dt, setup.fixed_hip,
@@ -122,7 +143,6 @@ class MujocoEngine:
         d = mujoco.MjData(m)
         self.model, self.data = m, d
         self._s0 = spec.foot_offset
-        self._kp = servo_gain(setup.dt)
 
         def jid(name: str) -> int:
             return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -131,11 +151,20 @@ class MujocoEngine:
         self._first = first
         self._qadr = np.array([m.jnt_qposadr[jid(n)] for n in JOINTS[first:]], dtype=np.intp)
         self._vadr = np.array([m.jnt_dofadr[jid(n)] for n in JOINTS[first:]], dtype=np.intp)
+        layout = [2, 5, 3, 6, 4, 7] if not self._fixed else [0, 3, 1, 4, 2, 5]
+        layout = ([0, 1] + layout) if not self._fixed else layout
+        if self._qadr.tolist() != layout or self._vadr.tolist() != layout:
+            raise RuntimeError(f"unexpected MuJoCo qpos layout {self._qadr.tolist()}")
         self._slide_qadr = np.array([m.jnt_qposadr[jid(n)] for n in SLIDES], dtype=np.intp)
         for i, n in enumerate(SLIDES):
-            act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n)
-            if act != i or m.actuator_trnid[act, 0] != jid(n):
-                raise RuntimeError(f"MuJoCo actuator order broken at {n}")
+            eq = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"eq_{n}")
+            if eq != i or m.eq_obj1id[eq] != jid(n) or m.eq_obj2id[eq] != -1:
+                raise RuntimeError(f"MuJoCo equality order broken at {n}")
+        if self._native_mode:
+            foot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "foot0")
+            got = m.body_invweight0[foot, 0]
+            if abs(got - self.native.inv_weight) > 1e-12 * got:
+                raise RuntimeError(f"MuJoCo foot invweight {got} != probe {self.native.inv_weight}")
         self._hip_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hip")
         f0 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "foot0")
         f1 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "foot1")
@@ -147,10 +176,15 @@ class MujocoEngine:
             self._sensor = d.sensordata.reshape(2, 3)[:, 0:3:2]  # world (x, z) of each foot
             if not np.shares_memory(self._sensor, d.sensordata):
                 raise RuntimeError("MuJoCo sensordata view is not a view")
-        self._ctrl = d.ctrl
+        self._target = m.eq_data[:, 0]  # view: a0 of each slide's equality row
+        if not np.shares_memory(self._target, m.eq_data):
+            raise RuntimeError("MuJoCo eq_data view is not a view")
         self._grf = np.zeros((2, 2))
         self._hip = np.zeros(2)
         self.set_state(np.zeros(NQ), np.zeros(NQ))
+        eq_rows = d.efc_type[:4].tolist(), d.efc_id[:4].tolist()
+        if eq_rows != ([int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)] * 4, [0, 1, 2, 3]):
+            raise RuntimeError(f"MuJoCo slide rows are not efc rows 0-3: {eq_rows}")
 
     @classmethod
     def engine_version(cls) -> str:
@@ -170,7 +204,7 @@ class MujocoEngine:
         first = self._first
         d.qpos[self._qadr] = q[first:]
         d.qvel[self._vadr] = qd[first:]
-        d.ctrl[:] = d.qpos[self._slide_qadr]
+        self._target[:] = d.qpos[self._slide_qadr]
         self._grf[:] = 0.0
         mujoco.mj_forward(m, d)
 
@@ -186,35 +220,34 @@ class MujocoEngine:
         return d.qpos[self._qadr], d.qvel[self._vadr]
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
+        # same kinematics as bipedbench.state.foot_kinematics, on plain floats (fast);
+        # MuJoCo's own xpos would be one step stale after mj_step
         d = self.data
-        qa, va = self._qadr, self._vadr
-        qpos, qvel = d.qpos, d.qvel
         if self._fixed:
-            x, z, xd, zd = self._hip[0], self._hip[1], 0.0, 0.0
-            o = -2
+            x, z = self._hip.tolist()
+            xd = zd = 0.0
+            p0, k0, a0, p1, k1, a1 = d.qpos.tolist()
+            pd0, kd0, ad0, pd1, kd1, ad1 = d.qvel.tolist()
         else:
-            x, z, xd, zd = qpos[qa[0]], qpos[qa[1]], qvel[va[0]], qvel[va[1]]
-            o = 0
-        pos = np.empty((2, 2))
-        vel = np.empty((2, 2))
+            x, z, p0, k0, a0, p1, k1, a1 = d.qpos.tolist()
+            xd, zd, pd0, kd0, ad0, pd1, kd1, ad1 = d.qvel.tolist()
         s0 = self._s0
-        for i in (0, 1):
-            phi = qpos[qa[o + 2 + i]]
-            phid = qvel[va[o + 2 + i]]
-            s = s0 + qpos[qa[o + 4 + i]] + qpos[qa[o + 6 + i]]
-            sd = qvel[va[o + 4 + i]] + qvel[va[o + 6 + i]]
-            sp, cp = math.sin(phi), math.cos(phi)
-            pos[i, 0] = x + s * sp
-            pos[i, 1] = z - s * cp
-            vel[i, 0] = xd + sd * sp + s * cp * phid
-            vel[i, 1] = zd - sd * cp + s * sp * phid
+        s, sd = s0 + k0 + a0, kd0 + ad0
+        sp, cp = math.sin(p0), math.cos(p0)
+        t, td = s0 + k1 + a1, kd1 + ad1
+        sq, cq = math.sin(p1), math.cos(p1)
+        pos = np.array(((x + s * sp, z - s * cp), (x + t * sq, z - t * cq)))
+        vel = np.array((
+            (xd + sd * sp + s * cp * pd0, zd - sd * cp + s * sp * pd0),
+            (xd + td * sq + t * cq * pd1, zd - td * cq + t * sq * pd1),
+        ))
         return pos, vel
 
     # --- stepping ----------------------------------------------------------------------
     def step(
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
     ) -> None:
-        self._ctrl[:] = target_pos
+        self._target[:] = target_pos
         if self._shared:
             self._xfrc[:] = foot_forces
             self._grf[:] = foot_forces
@@ -226,13 +259,12 @@ class MujocoEngine:
         return self._grf.copy()
 
     def joint_forces(self) -> np.ndarray:
-        d = self.data
-        return self._kp * (self._ctrl - d.qpos[self._slide_qadr])
+        return self.data.efc_force[0:4].copy()
 
     def close(self) -> None:
         self.model = None  # type: ignore[assignment]
         self.data = None  # type: ignore[assignment]
-        self._xfrc = self._ctrl = self._sensor = None  # type: ignore[assignment]
+        self._xfrc = self._target = self._sensor = None  # type: ignore[assignment]
 
 
 __all__ = ["CONTACT_IMPEDANCE", "MujocoEngine"]

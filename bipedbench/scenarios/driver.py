@@ -27,18 +27,22 @@ from bipedbench.state import NQ, PHI0, X, Z
 
 FALL_HIP_HEIGHT = 0.6  #: m, hip distance to the ground line below which the walker fell
 FALL_LEG_ANGLE = 1.2  #: rad, leg angle from vertical beyond which the walker fell
-CHECK_EVERY_S = 0.01  #: s, how often the driver checks for a fall
+CHECK_EVERY_S = 0.01  #: s, how often a continuous engine's samples are checked for a fall
+RECORD_DT = 1e-3  #: s, default sampling of a recorded run (the state is checked at each sample)
 
 
 @dataclass
 class Recording:
-    """A recorded run: arrays of n samples at t = n·dt, plus provenance."""
+    """A recorded run: arrays of n samples at t = n·dt (dt = the sampling), plus provenance.
+
+    Row n holds the state at t_n and the ground and joint forces acting at t_n.
+    """
 
     engine: str
     engine_version: str
     scenario: Scenario
     contact: str
-    dt: float
+    dt: float  #: s, the sampling interval of the arrays
     t: np.ndarray  #: (n,) s
     q: np.ndarray  #: (n, NQ) generalized positions, see bipedbench.state
     qd: np.ndarray  #: (n, NQ) generalized velocities
@@ -47,6 +51,7 @@ class Recording:
     status: str  #: walking, fell, diverged, failed
     reason: str | None = None
     wall_s: float = 0.0
+    engine_dt: float | None = None  #: s, the engine's time step (dt when None)
     settings: dict = field(default_factory=dict)
 
     @property
@@ -84,28 +89,34 @@ class Simulation:
 
 def simulate(
     cls: type, setup: SimSetup, program, q0: np.ndarray, qd0: np.ndarray, duration: float,
-    stop_on_fall: bool = True,
+    stop_on_fall: bool = True, record_every: int = 1,
 ) -> Simulation:
     """Advance adapter ``cls`` built from ``setup`` from (q0, qd0) under ``program``.
 
-    ``program(t)`` gives the prescribed slides' (positions, velocities, accelerations).
-    An engine exception ends the run with status ``failed``; a non-finite state with
-    ``diverged``; a fall (when ``stop_on_fall``) with ``fell``.
+    ``program(t)`` gives the prescribed slides' (positions, velocities, accelerations) and
+    ``program.arrays(t)`` the same for many times. A sample is recorded every
+    ``record_every`` steps. An engine exception ends the run with status ``failed``; a
+    non-finite state with ``diverged``; a fall (when ``stop_on_fall``) with ``fell``.
     """
     n_steps = int(round(duration / setup.dt))
-    t = np.arange(n_steps) * setup.dt
-    q = np.full((n_steps, NQ), np.nan)
-    qd = np.full((n_steps, NQ), np.nan)
-    grf = np.zeros((n_steps, 2, 2))
-    jf = np.full((n_steps, 4), np.nan)
+    n_rec = -(-n_steps // record_every)
+    t = np.arange(n_rec) * (setup.dt * record_every)
+    q = np.full((n_rec, NQ), np.nan)
+    qd = np.full((n_rec, NQ), np.nan)
+    grf = np.zeros((n_rec, 2, 2))
+    jf = np.full((n_rec, 4), np.nan)
     status, reason = "walking", None
     wall0 = time.perf_counter()
     adapter = None
     try:
         adapter = cls(setup)
         adapter.set_state(q0, qd0)
-        loop = _run_continuous if Capability.CONTINUOUS in cls.capabilities else _run_stepped
-        n_done, reason = loop(adapter, program, setup, q, qd, grf, jf, stop_on_fall)
+        if Capability.CONTINUOUS in cls.capabilities:
+            n_done, reason = _run_continuous(adapter, program, setup, t, q, qd, grf, jf,
+                                             stop_on_fall)
+        else:
+            n_done, reason = _run_stepped(adapter, program, setup, n_steps, record_every,
+                                          q, qd, grf, jf, stop_on_fall)
         if reason is not None:
             status = reason.partition(":")[0]
     except Exception as err:  # noqa: BLE001 - an engine fault is a result, not a crash
@@ -115,7 +126,7 @@ def simulate(
         if tb:
             reason += f" (at {tb[-1].filename.rsplit('/', 1)[-1]}:{tb[-1].lineno})"
         finite = np.all(np.isfinite(q), axis=1)
-        n_done = int(np.argmin(finite)) if not finite.all() else n_steps
+        n_done = int(np.argmin(finite)) if not finite.all() else n_rec
     finally:
         if adapter is not None:
             try:
@@ -134,6 +145,7 @@ def run(
     duration: float | None = None,
     stop_on_fall: bool = True,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
+    record_dt: float = RECORD_DT,
 ) -> Recording:
     """Run ``scenario`` on ``engine`` (a registered name or an adapter class).
 
@@ -151,52 +163,65 @@ def run(
         spec, scenario.gait, ground, scenario.contact
     )
     setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
-    sim = simulate(cls, setup, program, q0, qd0, duration, stop_on_fall)
+    every = max(1, int(round(record_dt / dt)))
+    sim = simulate(cls, setup, program, q0, qd0, duration, stop_on_fall, every)
     return Recording(
         engine=cls.name, engine_version=cls.engine_version(), scenario=scenario,
-        contact=contact, dt=dt, t=sim.t, q=sim.q, qd=sim.qd, grf=sim.grf,
+        contact=contact, dt=dt * every, engine_dt=dt, t=sim.t, q=sim.q, qd=sim.qd, grf=sim.grf,
         joint_force=sim.joint_force, status=sim.status, reason=sim.reason, wall_s=sim.wall_s,
     )
 
 
-def _run_stepped(adapter, program, setup: SimSetup, q, qd, grf, jf, stop_on_fall):
-    """The per-step loop for engines advanced one dt at a time."""
+def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
+                 q, qd, grf, jf, stop_on_fall):
+    """The per-step loop for engines advanced one dt at a time.
+
+    The joint targets of all steps are evaluated up front. Recorded samples hold the state
+    at the sample time; in shared mode the GRF is the law's force at that state (as the
+    reference reports it), in native mode the mean of the engine's force over the
+    interval up to the next sample (so impulsive rigid contacts keep their impulse).
+    """
     shared = setup.mode == "shared"
     law = ContactLaw(setup.contact, setup.ground) if shared else None
     dt = setup.dt
-    check_every = max(1, int(round(CHECK_EVERY_S / dt)))
+    targets_pos, targets_vel = program.arrays((np.arange(n_steps) + 1) * dt)
     report_jf = Capability.JOINT_FORCES in adapter.capabilities
     forces = np.zeros((2, 2)) if shared else None
-    n_steps = len(q)
+    get_state, foot_state, step = adapter.get_state, adapter.foot_state, adapter.step
+    force = law.force if shared else None
+    ground = setup.ground
+    r = -1
     for n in range(n_steps):
-        qn, qdn = adapter.get_state()
-        q[n], qd[n] = qn, qdn
-        if n % check_every == 0:
-            why = fall_reason(qn, setup.ground)
+        record = n % every == 0
+        if record:
+            r += 1
+            qn, qdn = get_state()
+            q[r], qd[r] = qn, qdn
+            why = fall_reason(qn, ground)
             if why is not None and (stop_on_fall or why.startswith("diverged")):
-                return n + 1, why
+                return r + 1, why
         if shared:
-            pos, vel = adapter.foot_state()
-            for i in (0, 1):
-                fx, fz, _ = law.force(pos[i, 0], pos[i, 1], vel[i, 0], vel[i, 1])
-                forces[i, 0], forces[i, 1] = fx, fz
-            grf[n] = forces
-        tp, tv, _ = program((n + 1) * dt)
-        adapter.step(tp, tv, forces)
+            pos, vel = foot_state()
+            f0 = force(pos[0, 0], pos[0, 1], vel[0, 0], vel[0, 1])
+            f1 = force(pos[1, 0], pos[1, 1], vel[1, 0], vel[1, 1])
+            forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0[0], f0[1], f1[0], f1[1]
+            if record:
+                grf[r] = forces
+        step(targets_pos[n], targets_vel[n], forces)
         if not shared:
-            grf[n] = adapter.foot_grf()
-        if report_jf:
-            jf[n] = adapter.joint_forces()
-    why = fall_reason(q[-1], setup.ground) if n_steps else None
-    return n_steps, why if (why and why.startswith("diverged")) else None
+            grf[r] += adapter.foot_grf() / every
+        if record and report_jf:
+            jf[r] = adapter.joint_forces()
+    if not shared and n_steps % every:
+        grf[r] *= every / (n_steps % every)  # the last interval was shorter
+    return r + 1, None
 
 
-def _run_continuous(adapter, program, setup: SimSetup, q, qd, grf, jf, stop_on_fall):
+def _run_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_on_fall):
     """Engines that integrate the program themselves, in chunks with fall checks."""
-    dt = setup.dt
-    t = np.arange(len(q)) * dt
-    chunk = max(1, int(round(0.1 / dt)))
-    check_every = max(1, int(round(CHECK_EVERY_S / dt)))
+    sample = float(t[1] - t[0]) if len(t) > 1 else setup.dt
+    chunk = max(1, int(round(0.1 / sample)))
+    check_every = max(1, int(round(CHECK_EVERY_S / sample)))
     for start in range(0, len(t), chunk):
         sl = slice(start, min(start + chunk, len(t)))
         q[sl], qd[sl], grf[sl], jf[sl] = adapter.advance(program, t[sl])
