@@ -50,3 +50,25 @@ def test_engines_json_is_clean_json():
     infos = {d["name"]: d for d in json.loads(out)}
     assert {"reference", "mujoco", "pybullet", "dart", "pymunk"} <= set(infos)
     assert infos["reference"]["available"]
+
+
+def test_export_commands_write_loadable_models(tmp_path):
+    import mujoco
+    import pybullet as p
+
+    from bipedbench.spec import BipedSpec
+
+    spec = BipedSpec()
+    assert main(["export", "--format", "mjcf", "--out", str(tmp_path / "b.xml")]) == 0
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "b.xml"))
+    assert sum(model.body_mass) == pytest.approx(spec.total_mass, rel=1e-9)
+    assert main(["export", "--format", "urdf", "--out", str(tmp_path / "b.urdf")]) == 0
+    cid = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(str(tmp_path / "b.urdf"), flags=p.URDF_USE_INERTIA_FROM_FILE,
+                          physicsClientId=cid)
+        masses = [p.getDynamicsInfo(body, j, physicsClientId=cid)[0]
+                  for j in range(-1, p.getNumJoints(body, physicsClientId=cid))]
+        assert sum(masses) == pytest.approx(spec.total_mass, rel=1e-9)
+    finally:
+        p.disconnect(cid)
