@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
 
-from bipedbench.errors import BipedbenchError, EngineUnavailable, UnknownEngine
+from bipedbench.errors import EngineUnavailable, UnknownEngine
 
 ENTRY_POINT_GROUP = "bipedbench.engines"
 
@@ -37,9 +37,12 @@ class EngineEntry:
     target: str  #: "package.module:Class"
     source: str  #: "builtin" or the plugin's distribution name
     install: str | None = None  #: how to make it importable
+    conflict: str | None = None  #: why this registration cannot be used (a name clash)
 
     def load(self) -> type:
         """Import and return the adapter class (raises EngineUnavailable)."""
+        if self.conflict:
+            raise EngineUnavailable(f"engine '{self.name}' is unavailable: {self.conflict}")
         module_name, _, attr = self.target.partition(":")
         try:
             with _stdout_to_stderr():
@@ -76,23 +79,33 @@ def _plugin_entries() -> list[EngineEntry]:
     found: dict[str, EngineEntry] = {}
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
         dist = ep.dist.name if ep.dist is not None else "unknown"
-        if ep.name in found and found[ep.name].target != ep.value:
-            raise BipedbenchError(
-                f"engine '{ep.name}' is registered twice: by {found[ep.name].source} "
-                f"and by {dist}"
+        if ep.name in found:
+            first = found[ep.name]
+            both = f"{first.source.split(' and ')[0]} and {dist}"
+            found[ep.name] = EngineEntry(
+                ep.name, first.target, both, None,
+                conflict=f"registered twice, by the distributions {both}: uninstall one",
             )
+            continue
         found[ep.name] = EngineEntry(ep.name, ep.value, dist, dist)
     return list(found.values())
 
 
 def entries() -> dict[str, EngineEntry]:
-    """All registered engines by name, built-ins first (a plugin may not shadow one)."""
-    out = {name: EngineEntry(name, target, "builtin", inst) for name, (target, inst) in BUILTIN.items()}
+    """All registered engines by name, built-ins first.
+
+    A plugin that reuses a built-in's name or another plugin's name is listed as
+    unavailable with the clash as its reason; it never replaces or breaks the others.
+    """
+    out = {name: EngineEntry(name, target, "builtin", inst)
+           for name, (target, inst) in BUILTIN.items()}
     for entry in _plugin_entries():
         if entry.name in out:
-            raise BipedbenchError(
-                f"engine '{entry.name}' from plugin {entry.source} clashes with the built-in"
-            )
+            key = f"{entry.name}@{entry.source}"
+            out[key] = EngineEntry(key, entry.target, entry.source, None,
+                                   conflict=f"plugin {entry.source} reuses the built-in name "
+                                            f"'{entry.name}'")
+            continue
         out[entry.name] = entry
     return out
 
