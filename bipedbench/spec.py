@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from bipedbench.config import nonnegative, num, positive, to_dict, within
 from bipedbench.errors import SpecError
@@ -30,8 +30,14 @@ class BipedSpec:
     leg_com: float = num(0.5, positive(100.0, "m"), "m, bar COM below the hip")
     foot_mass: float = num(1.2, positive(1e4, "kg"), "kg, point mass on the ankle slide")
     foot_offset: float = num(0.95, positive(100.0, "m"), "m, foot distance from the hip at neutral (s0)")
-    leg_inertia_with_foot: float = num(
-        0.8549, positive(1e6, "kg m^2"), "kg m^2, leg+foot about their combined COM at neutral (Table 1)"
+    leg_inertia: float = num(
+        0.8549, positive(1e6, "kg m^2"), "kg m^2, about the point named by leg_inertia_about"
+    )
+    leg_inertia_about: str = field(
+        default="leg+foot COM",
+        metadata={"choices": ("leg+foot COM", "bar COM"),
+                  "doc": "leg+foot COM: Table 1's inertia of the leg with its foot about their "
+                         "combined COM at neutral; bar COM: the bar's own inertia"},
     )
     foot_radius: float = num(0.05, positive(1.0, "m"), "m, collision sphere for native contact")
     gravity: float = num(9.81, positive(100.0, "m/s^2"), "m/s^2")
@@ -46,13 +52,8 @@ class BipedSpec:
             )
         if self.bar_inertia <= 0:
             raise SpecError(
-                "leg_inertia_with_foot", self.leg_inertia_with_foot,
+                "leg_inertia", self.leg_inertia,
                 "leaves the bar a non-positive own inertia (parallel-axis terms exceed it)",
-            )
-        if self.half_bar_inertia <= 0:
-            raise SpecError(
-                "leg_inertia_with_foot", self.leg_inertia_with_foot,
-                "is too small to split the bar into thigh and shank with positive inertias",
             )
 
     # --- derived quantities (never typed in) ---
@@ -66,17 +67,27 @@ class BipedSpec:
     @property
     def bar_inertia(self) -> float:
         """kg m², the bar's own inertia about its COM: I_bar = I − m_l(c−c̄)² − m_f(s0−c̄)²."""
+        if self.leg_inertia_about == "bar COM":
+            return self.leg_inertia
         cb = self.leg_foot_com
         return (
-            self.leg_inertia_with_foot
+            self.leg_inertia
             - self.leg_mass * (self.leg_com - cb) ** 2
             - self.foot_mass * (self.foot_offset - cb) ** 2
         )
 
     @property
     def half_bar_offset(self) -> float:
-        """m, distance of the thigh's and the shank's COM from the bar's COM (L/4)."""
-        return self.leg_length / 4.0
+        """m, distance of the thigh's and the shank's COM from the bar's COM.
+
+        L/4 (the two halves of a bar) when that leaves each half a positive own inertia;
+        for a leg much more compact than a uniform bar (e.g. a point mass) the halves move
+        to sqrt(I_bar / 2 m_l) so that each keeps I_bar/4 and together they are exact.
+        """
+        quarter = self.leg_length / 4.0
+        if self.bar_inertia > self.leg_mass * quarter**2:
+            return quarter
+        return math.sqrt(self.bar_inertia / (2 * self.leg_mass))
 
     @property
     def half_bar_mass(self) -> float:
@@ -153,6 +164,13 @@ class ContactParams:
     c: float = num(3.0e3, nonnegative(1e8, "N s/m"), "N s/m, normal damping")
     mu: float = num(0.9, nonnegative(10.0), "Coulomb friction coefficient")
     v_eps: float = num(0.01, positive(10.0, "m/s"), "m/s, tanh regularization of friction")
+    touchdown: str = field(
+        default="anywhere",
+        metadata={"choices": ("anywhere", "ahead"),
+                  "doc": "anywhere: a foot touches down wherever it meets the ground; ahead: a "
+                         "foot out of contact may touch down only once it is ahead of the other "
+                         "foot along the ground (the compass gait's scuffing treatment)"},
+    )
 
 
 def spec_hash(*parts: object) -> str:

@@ -48,7 +48,7 @@ def test_urdf_text_carries_the_spec_masses():
 
 
 def test_exported_urdf_loads_in_pybullet_with_spec_masses_and_inertias():
-    spec = BipedSpec(leg_inertia_with_foot=0.9)
+    spec = BipedSpec(leg_inertia=0.9)
     cid = pb.connect(pb.DIRECT)
     try:
         fd, path = tempfile.mkstemp(suffix=".urdf")

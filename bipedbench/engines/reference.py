@@ -25,6 +25,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import bipedbench
+from bipedbench.contact import ARMED, DISARMED, IN_CONTACT
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
 
@@ -61,6 +62,8 @@ class ReferenceEngine:
             spec.segments()
         )
         self.contact_on = setup.mode == "shared"
+        self.gated = setup.contact.touchdown == "ahead"
+        self._modes: list[int] | None = None  # per foot: DISARMED, ARMED or IN_CONTACT
         p = setup.contact
         self.k, self.c, self.mu, self.v_eps = p.k, p.c, p.mu, p.v_eps
         self.nx, self.nz = setup.ground.normal
@@ -79,6 +82,7 @@ class ReferenceEngine:
 
     # --- state -------------------------------------------------------------------------
     def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        self._modes = None  # re-derived from the new state at the next integration
         self.y = np.array([q[X], q[Z], q[PHI0], q[PHI0 + 1], qd[X], qd[Z], qd[PHI0], qd[PHI0 + 1]])
         self.slides_pos = np.array([q[KNEE0], q[KNEE0 + 1], q[ANKLE0], q[ANKLE0 + 1]], dtype=float)
         self.slides_vel = np.array([qd[KNEE0], qd[KNEE0 + 1], qd[ANKLE0], qd[ANKLE0 + 1]], dtype=float)
@@ -144,7 +148,7 @@ class ReferenceEngine:
             Q = self.ms * ds * kd + self.mf * df * dfd
             phi, phid = y[2 + i], y[6 + i]
             s, c = math.sin(phi), math.cos(phi)
-            fx, fz = self._contact(i, y, df, dfd, modes[i])
+            fx, fz = self._contact(i, y, df, dfd, modes[i] == IN_CONTACT)
             # leg equation: S1 w·ḧ + S2 φ̈ = b
             b = -2 * Q * phid - S1 * g * s + df * (c * fx + s * fz)
             # translation: subtract known leg terms
@@ -180,43 +184,64 @@ class ReferenceEngine:
             return [y[4], y[5], y[6], y[7], xdd, zdd, phidd[0], phidd[1]]
         return f
 
+    def _foot(self, i: int, t: float, y, slides: Slides) -> tuple[float, float, float]:
+        """Foot i's penetration δ (m), law argument k·δ − c·v_n (N) and position along the ground (m)."""
+        sp4, sv4, _ = slides(t)
+        d = self.s0 + sp4[i] + sp4[2 + i]
+        dd = sv4[i] + sv4[2 + i]
+        phi, phid = y[2 + i], y[6 + i]
+        s, c = math.sin(phi), math.cos(phi)
+        px, pz = y[0] + d * s, y[1] - d * c
+        vx = y[4] + dd * s + d * c * phid
+        vz = y[5] - dd * c + d * s * phid
+        delta = -(px * self.nx + pz * self.nz)
+        fn = self.k * delta - self.c * (vx * self.nx + vz * self.nz)
+        return delta, fn, px * self.nz - pz * self.nx
+
     def _guards(self, slides: Slides, modes):
-        """Event functions min(δ, k·δ − c·v_n) per foot: up through 0 = touchdown, down = lift-off."""
+        """One event function per foot, by its state (see :class:`bipedbench.contact.ContactLaw`).
+
+        In contact: min(δ, k·δ − c·v_n) down through 0 (lift-off); armed: the same up through
+        0 (touchdown); disarmed: its lead over the other foot along the ground up through 0.
+        """
         events = []
         for i in (0, 1):
-            def guard(t, y, i=i):
-                sp4, sv4, _ = slides(t)
-                d = self.s0 + sp4[i] + sp4[2 + i]
-                dd = sv4[i] + sv4[2 + i]
-                phi, phid = y[2 + i], y[6 + i]
-                s, c = math.sin(phi), math.cos(phi)
-                px, pz = y[0] + d * s, y[1] - d * c
-                delta = -(px * self.nx + pz * self.nz)
-                vx = y[4] + dd * s + d * c * phid
-                vz = y[5] - dd * c + d * s * phid
-                return min(delta, self.k * delta - self.c * (vx * self.nx + vz * self.nz))
+            if modes[i] == DISARMED:
+                def guard(t, y, i=i):
+                    return self._foot(i, t, y, slides)[2] - self._foot(1 - i, t, y, slides)[2]
+            else:
+                def guard(t, y, i=i):
+                    delta, fn, _ = self._foot(i, t, y, slides)
+                    return min(delta, fn)
             guard.terminal = True
-            guard.direction = 1.0 if not modes[i] else -1.0
+            guard.direction = -1.0 if modes[i] == IN_CONTACT else 1.0
             events.append(guard)
         return events
 
-    def _initial_modes(self, t: float, y, slides: Slides) -> list[bool]:
+    def _initial_modes(self, t: float, y, slides: Slides) -> list[int]:
         if not self.contact_on:
-            return [False, False]
-        sp4, sv4, _ = slides(t)
+            return [ARMED, ARMED]
+        feet = [self._foot(i, t, y, slides) for i in (0, 1)]
         modes = []
         for i in (0, 1):
-            d = self.s0 + sp4[i] + sp4[2 + i]
-            dd = sv4[i] + sv4[2 + i]
-            phi, phid = y[2 + i], y[6 + i]
-            s, c = math.sin(phi), math.cos(phi)
-            px, pz = y[0] + d * s, y[1] - d * c
-            vx = y[4] + dd * s + d * c * phid
-            vz = y[5] - dd * c + d * s * phid
-            delta = -(px * self.nx + pz * self.nz)
-            fn = self.k * delta - self.c * (vx * self.nx + vz * self.nz)
-            modes.append(delta > 0 and fn > 0)
+            delta, fn, along = feet[i]
+            if delta > 0 and fn > 0:
+                modes.append(IN_CONTACT)
+            else:
+                ahead = not self.gated or along >= feet[1 - i][2]
+                modes.append(ARMED if ahead else DISARMED)
         return modes
+
+    def _switch(self, i: int, modes: list[int], slides: Slides) -> None:
+        """Foot i's state after its event at the current time."""
+        delta, fn, along = self._foot(i, self.t, self.y, slides)
+        if modes[i] == IN_CONTACT:
+            other = self._foot(1 - i, self.t, self.y, slides)[2]
+            modes[i] = ARMED if (not self.gated or along >= other) else DISARMED
+        elif modes[i] == ARMED:
+            modes[i] = IN_CONTACT
+        else:
+            modes[i] = IN_CONTACT if min(delta, fn) > 0 else ARMED
 
     def integrate(
         self, slides: Slides, t_samples: np.ndarray
@@ -231,9 +256,11 @@ class ReferenceEngine:
         modes_at = np.empty((n, 2), dtype=bool)
         t_end = float(t_samples[-1])
         idx = 0
-        modes = self._initial_modes(self.t, self.y, slides)
+        if self._modes is None:
+            self._modes = self._initial_modes(self.t, self.y, slides)
+        modes = self._modes
         while idx < n and t_samples[idx] <= self.t + 1e-15:
-            ys[idx], modes_at[idx] = self.y, modes
+            ys[idx], modes_at[idx] = self.y, [m == IN_CONTACT for m in modes]
             idx += 1
         max_step = MAX_STEP
         while self.t < t_end - 1e-15:
@@ -251,14 +278,14 @@ class ReferenceEngine:
                 j += 1
             if j > idx:
                 ys[idx:j] = sol.sol(t_samples[idx:j]).T
-                modes_at[idx:j] = modes
+                modes_at[idx:j] = [m == IN_CONTACT for m in modes]
             idx = j
             self.y = sol.y[:, -1].copy()
             self.t = t_stop
-            if sol.status == 1:  # a contact switch: flip that foot's branch
+            if sol.status == 1:  # a contact switch: move that foot to its next state
                 for i in (0, 1):
                     if len(sol.t_events[i]):
-                        modes[i] = not modes[i]
+                        self._switch(i, modes, slides)
             if not np.all(np.isfinite(self.y)):
                 ys[idx:] = np.nan
                 break
@@ -281,7 +308,8 @@ class ReferenceEngine:
                 grf[r] = np.nan
                 jf[r] = np.nan
                 continue
-            xdd, zdd, phidd, legs = self._accel(t, y, slides, modes_at[r])
+            xdd, zdd, phidd, legs = self._accel(t, y, slides,
+                                                [IN_CONTACT if m else ARMED for m in modes_at[r]])
             for i in (0, 1):
                 S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid = legs[i]
                 grf[r, i] = fx, fz

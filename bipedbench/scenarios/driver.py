@@ -188,7 +188,7 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     report_jf = Capability.JOINT_FORCES in adapter.capabilities
     forces = np.zeros((2, 2)) if shared else None
     get_state, foot_state, step = adapter.get_state, adapter.foot_state, adapter.step
-    force = law.force if shared else None
+    feet = law.feet if shared else None
     ground = setup.ground
     r = -1
     for n in range(n_steps):
@@ -202,9 +202,7 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                 return r + 1, why
         if shared:
             pos, vel = foot_state()
-            f0 = force(pos[0, 0], pos[0, 1], vel[0, 0], vel[0, 1])
-            f1 = force(pos[1, 0], pos[1, 1], vel[1, 0], vel[1, 1])
-            forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0[0], f0[1], f1[0], f1[1]
+            feet(pos, vel, forces)
             if record:
                 grf[r] = forces
         step(targets_pos[n], targets_vel[n], forces)
