@@ -23,8 +23,9 @@ from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
 from bipedbench.scenarios.scenario import Scenario, load_scenario
 from bipedbench.spec import spec_hash
-from bipedbench.trial import atomic_write, run_trial, save_trial
+from bipedbench.trial import atomic_write, run_trial, save_trial, trajectory_digest
 
+DETERMINISM_S = 0.5  #: s, length of the two runs that measure each engine's determinism
 ID_COLUMNS = ["engine", "engine_version", "scenario", "contact", "dt", "spec_hash", "status"]
 SUMMARY_COLUMNS = [
     "engine", "scenario", "contact", "status", "steps", "step_period_s", "step_length_m",
@@ -63,6 +64,21 @@ def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
     atomic_write(folder / "plots.json", lambda p: p.write_text(json.dumps(payload)))
     save_trial(folder, row, rec)  # result.json is written last: it marks the trial finished
     return {**row, "cached": False}, payload
+
+
+def _determinism(engine: str, contact: str) -> dict[str, Any]:
+    """Two identical short runs of the level gait, compared bit for bit (measured per report)."""
+    scen = load_scenario("level").with_overrides({"duration": DETERMINISM_S})
+    digests = []
+    for _ in range(2):
+        row, rec = run_trial(engine, scen, contact)
+        if rec is None:
+            return {"engine": engine, "contact": contact, "identical": None,
+                    "detail": row.get("reason")}
+        digests.append(trajectory_digest(rec))
+    return {"engine": engine, "contact": contact, "identical": digests[0] == digests[1],
+            "detail": f"two {DETERMINISM_S:g} s runs; sha256 {digests[0][:12]}"
+                      + ("" if digests[0] == digests[1] else f" vs {digests[1][:12]}")}
 
 
 def tidy(rows: list[dict[str, Any]]) -> pd.DataFrame:
@@ -112,6 +128,14 @@ def compare(
             payload = {}
         rows.append(row)
         payloads[trial_key(row)] = payload
+    det_jobs = [(e, c) for e in runnable for c in modes if not (e == "reference" and c != "shared")]
+    determinism = []
+    for index, status, value in run_tasks(_determinism, det_jobs, workers, timeout, executor,
+                                          scheduler):
+        e, c = det_jobs[index]
+        determinism.append(value if status == "ok" else
+                           {"engine": e, "contact": c, "identical": None, "detail": value})
+    determinism.sort(key=lambda d: (d["engine"], d["contact"]))
     for name, reason in skipped.items():
         rows.append({"engine": name, "scenario": None, "contact": None, "status": "unavailable",
                      "reason": reason})
@@ -128,7 +152,16 @@ def compare(
         "duration": f"{duration} s" if duration else "each scenario's own",
         "workers": workers,
     }
-    report = write_report(out, rows, payloads, settings)
+    det_section = {
+        "id": "determinism", "title": "Determinism (measured)",
+        "note": "Each engine and contact mode ran the level gait twice in this comparison; "
+                "identical means the recorded trajectories are bit for bit the same.",
+        "header": ["engine", "contact", "bit-identical", "detail"],
+        "rows": [[d["engine"], d["contact"],
+                  {True: "yes", False: "NO", None: "not measured"}[d["identical"]], d["detail"]]
+                 for d in determinism],
+    }
+    report = write_report(out, rows, payloads, settings, extra_sections=[det_section])
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
     with pd.option_context("display.width", 220, "display.max_columns", 30):
         print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -30,6 +31,14 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def trajectory_digest(rec: Recording) -> str:
+    """sha256 of the recorded arrays: equal digests mean bit-identical trajectories."""
+    h = hashlib.sha256()
+    for arr in (rec.t, rec.q, rec.qd, rec.grf, rec.joint_force):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return h.hexdigest()
+
+
 def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
     """The flat summary of one run (what ``run --json`` prints)."""
     scen = rec.scenario
@@ -40,6 +49,7 @@ def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
         "spec_hash": spec_hash(scen.body, scen.ground, scen.contact, scen.gait),
     }
     row.update(metrics)
+    row["trajectory_sha256"] = trajectory_digest(rec)
     return {k: _clean(v) for k, v in row.items()}
 
 
