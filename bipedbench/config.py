@@ -71,7 +71,21 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
+def vector(length: int, doc: str = "") -> Any:
+    """A field holding exactly ``length`` finite numbers (empty = not given)."""
+    return field(default=(), metadata={"length": length, "doc": doc})
+
+
 def _check_value(path: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
+    if typing.get_origin(tp) is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise SpecError(path, value, f"must be a list of {meta['length']} numbers")
+        if value and len(value) != meta["length"]:
+            raise SpecError(path, value, f"must have exactly {meta['length']} numbers")
+        for v in value:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise SpecError(path, value, f"must be a list of {meta['length']} finite numbers")
+        return tuple(float(v) for v in value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise SpecError(path, value, "must be a number")

@@ -149,8 +149,9 @@ def run(
 ) -> Recording:
     """Run ``scenario`` on ``engine`` (a registered name or an adapter class).
 
-    The clock starts at t = 0 from the scenario's mid-stance initial state, or from
-    ``initial`` = (q, qd) when given (e.g. a point on a periodic orbit's section).
+    The clock starts at t = 0 from ``initial`` = (q, qd) when given, else from the
+    scenario's explicit ``[initial]`` state (e.g. a point of a tuned gait's periodic orbit),
+    else from the gait's mid-stance initial condition.
     """
     cls = get_engine(engine) if isinstance(engine, str) else engine
     dt = scenario.dt if dt is None else dt
@@ -159,6 +160,8 @@ def run(
         raise Unsupported(f"engine '{cls.name}' has no {contact} contact")
     spec, ground = scenario.body, scenario.ground
     program = JointProgram(scenario.gait, spec, ground)
+    if initial is None and scenario.initial.q:
+        initial = (np.array(scenario.initial.q), np.array(scenario.initial.qd))
     q0, qd0 = initial if initial is not None else initial_state(
         spec, scenario.gait, ground, scenario.contact
     )

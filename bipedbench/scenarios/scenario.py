@@ -13,10 +13,25 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from bipedbench.config import build, load_toml, num, parse_override, replace_path, within
+from bipedbench.config import build, load_toml, num, parse_override, replace_path, vector, within
 from bipedbench.errors import SpecError
 from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.state import NQ
+
+
+@dataclass(frozen=True)
+class Initial:
+    """An explicit initial state (e.g. a point of a periodic orbit), in the order of
+    :data:`bipedbench.state.Q_NAMES`; empty = the gait's mid-stance initial condition."""
+
+    q: tuple[float, ...] = vector(NQ, "m, rad: x, z, phi0, phi1, knee0, knee1, ankle0, ankle1")
+    qd: tuple[float, ...] = vector(NQ, "their rates")
+
+    def __post_init__(self) -> None:
+        if bool(self.q) != bool(self.qd):
+            raise SpecError("q" if not self.q else "qd", list(self.q or self.qd),
+                            "q and qd must be given together")
 
 
 @dataclass(frozen=True)
@@ -31,6 +46,8 @@ class Scenario:
     ground: Ground = field(default_factory=Ground)
     contact: ContactParams = field(default_factory=ContactParams)
     gait: Gait = field(default_factory=Gait)
+    initial: Initial = field(default_factory=Initial)
+    gait_source: str = "scenario"  #: where the gait came from (a tuned gait file, or the scenario)
 
     def __post_init__(self) -> None:
         if self.duration > 0 and self.dt > self.duration:
