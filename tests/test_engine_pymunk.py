@@ -13,7 +13,7 @@ from bipedbench.engines.base import Capability, SimSetup  # noqa: E402
 from bipedbench.engines.pymunk import PymunkEngine  # noqa: E402
 from bipedbench.engines.registry import get_engine  # noqa: E402
 from bipedbench.scenarios.driver import run, simulate  # noqa: E402
-from bipedbench.scenarios.gait import JointProgram  # noqa: E402
+from bipedbench.scenarios.gait import JointProgram, initial_state  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario  # noqa: E402
 from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
 from bipedbench.state import NQ, foot_kinematics  # noqa: E402
@@ -22,8 +22,18 @@ SPEC = BipedSpec()
 CONTACT = ContactParams()
 
 
-def _zero_program(t):
-    return np.zeros(4), np.zeros(4), np.zeros(4)
+class Hold:
+    """Slides held at constant offsets (knee0, knee1, ankle0, ankle1)."""
+
+    def __init__(self, offsets=(0.0, 0.0, 0.0, 0.0)):
+        self.pos = np.array(offsets, dtype=float)
+
+    def __call__(self, t):
+        return self.pos.copy(), np.zeros(4), np.zeros(4)
+
+    def arrays(self, t):
+        n = len(np.atleast_1d(t))
+        return np.tile(self.pos, (n, 1)), np.zeros((n, 4))
 
 
 def _setup(mode="shared", slope=0.0, dt=1e-4, fixed_hip=False):
@@ -60,14 +70,33 @@ def test_round_trip_is_exact_and_feet_agree(mode):
     eng.close()
 
 
+def test_shared_law_is_evaluated_where_the_force_acts():
+    """foot_state() after a step gives the foot where the next step's kick finds it."""
+    scen = load_scenario("level")
+    q0, qd0 = initial_state(scen.body, scen.gait, scen.ground, scen.contact)
+    eng = PymunkEngine(_setup("shared"))
+    eng.set_state(q0, qd0)
+    prog = JointProgram(scen.gait, scen.body, scen.ground)
+    forces = np.array([[0.0, SPEC.body_weight], [0.0, 0.0]])
+    tp, tv = prog.arrays(np.arange(1, 12) * 1e-4)
+    eng.step(tp[0], tv[0], forces)
+    for n in range(1, 11):
+        predicted, _ = eng.foot_state()
+        eng.step(tp[n], tv[n], forces)
+        q, qd = eng.get_state()
+        np.testing.assert_allclose(predicted, foot_kinematics(q, qd, SPEC.foot_offset)[0],
+                                   rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(eng.foot_grf(), forces)
+
+
 def test_free_fall_is_exact():
     """Read as leapfrog, pymunk's step integrates constant gravity exactly."""
     q = np.zeros(NQ)
     q[1], q[2], q[3], q[6] = 2.0, 0.2, -0.1, 0.01
     qd = np.zeros(NQ)
     qd[0] = 0.3
-    prog = lambda t: (np.array([0.0, 0.0, 0.01, 0.0]), np.zeros(4), np.zeros(4))  # noqa: E731
-    sim = simulate(PymunkEngine, _setup("off"), prog, q, qd, 0.5, stop_on_fall=False)
+    sim = simulate(PymunkEngine, _setup("off"), Hold((0, 0, 0.01, 0)), q, qd, 0.5,
+                   stop_on_fall=False)
     t = sim.t
     assert sim.status == "walking" and len(t) == 5000
     np.testing.assert_allclose(sim.q[:, 1], 2.0 - 0.5 * SPEC.gravity * t**2, rtol=0, atol=1e-9)
@@ -83,7 +112,7 @@ def test_fixed_hip_pendulum_period_and_energy():
     period = 2 * math.pi * math.sqrt(i_hip / (m_d * SPEC.gravity))
     q = np.zeros(NQ)
     q[1], q[2] = 2.0, 0.05
-    sim = simulate(PymunkEngine, _setup("off", dt=dt, fixed_hip=True), _zero_program,
+    sim = simulate(PymunkEngine, _setup("off", dt=dt, fixed_hip=True), Hold(),
                    q, np.zeros(NQ), 3.2 * period, stop_on_fall=False)
     np.testing.assert_array_equal(sim.q[:, :2], np.tile(q[:2], (len(sim.t), 1)))
     np.testing.assert_array_equal(sim.q[:, 3], 0.0)  # the other leg hangs at rest
@@ -101,7 +130,7 @@ def test_hanging_legs_joint_force_signs():
     """Legs hanging at rest: the slides pull shank and foot towards the hip (negative)."""
     q = np.zeros(NQ)
     q[1] = 2.0
-    sim = simulate(PymunkEngine, _setup("off", fixed_hip=True), _zero_program, q,
+    sim = simulate(PymunkEngine, _setup("off", fixed_hip=True), Hold(), q,
                    np.zeros(NQ), 0.01, stop_on_fall=False)
     g = SPEC.gravity
     knee = -(SPEC.half_bar_mass + SPEC.foot_mass) * g
@@ -115,7 +144,7 @@ def test_static_double_stance_carries_body_weight(mode):
     q = np.zeros(NQ)
     q[2], q[3] = phi, -phi
     q[1] = SPEC.foot_offset * math.cos(phi) - SPEC.body_weight / (2 * CONTACT.k)
-    sim = simulate(PymunkEngine, _setup(mode), _zero_program, q, np.zeros(NQ), 0.5,
+    sim = simulate(PymunkEngine, _setup(mode), Hold(), q, np.zeros(NQ), 0.5,
                    stop_on_fall=False)
     assert sim.status == "walking"
     fz = sim.grf[-500:, :, 1].sum(axis=1).mean()
@@ -134,7 +163,7 @@ def test_static_double_stance_carries_body_weight(mode):
 ])
 def test_prescribed_slides_track_the_program(name, mode, tol):
     scen = load_scenario(name)
-    rec = run("pymunk", scen, mode, duration=0.5)
+    rec = run("pymunk", scen, mode, duration=0.5, record_dt=1e-4)
     assert rec.status == "walking", rec.reason
     pos, _ = JointProgram(scen.gait, scen.body, scen.ground).arrays(rec.t)
     assert np.abs(rec.q[:, 4:] - pos).max() < tol
@@ -167,10 +196,10 @@ def test_agrees_with_reference_solver():
     except Exception:  # noqa: BLE001 - the reference is optional here
         pytest.skip("reference solver unavailable")
     scen = load_scenario("level")
-    ref = run("reference", scen, "shared", duration=0.3)
-    pm = run("pymunk", scen, "shared", duration=0.3)
+    ref = run("reference", scen, "shared", duration=0.3, record_dt=1e-4)
+    pm = run("pymunk", scen, "shared", duration=0.3, record_dt=1e-4)
     n = min(len(ref.t), len(pm.t))
     assert n == 3000
     d = np.abs(ref.q[:n] - pm.q[:n])
-    assert d[:, :2].max() < 2e-4  # m (measured 9.2e-5)
-    assert d[:, 2:4].max() < 6e-4  # rad (measured 3.6e-4)
+    assert d[:, :2].max() < 1e-4  # m (measured 3.8e-5)
+    assert d[:, 2:4].max() < 4e-4  # rad (measured 1.8e-4)

@@ -45,7 +45,25 @@ def test_joint_forces_hold_the_legs_up_in_stance():
     spec = scen.body
     f_ankle0 = rec.joint_force[0, 2]
     # the ankle pushes the resting foot away from the hip (+) with about GRF − m_f g
-    assert f_ankle0 == pytest.approx(spec.body_weight - spec.foot_mass * spec.gravity, rel=0.2)
+    assert f_ankle0 == pytest.approx(spec.body_weight - spec.foot_mass * spec.gravity, rel=0.02)
+
+
+def test_hanging_leg_slides_pull_with_the_weight_below_them():
+    """Fixed hip, legs hanging at rest: ankle = −m_f g, knee = −(m_shank + m_f) g (pulling)."""
+    from bipedbench.conformance import HoldProgram
+    from bipedbench.engines.base import SimSetup
+    from bipedbench.scenarios.driver import simulate
+    from bipedbench.spec import BipedSpec, ContactParams, Ground
+
+    spec = BipedSpec()
+    q0, qd0 = np.zeros(8), np.zeros(8)
+    q0[1] = 2.0
+    sim = simulate(ReferenceEngine, SimSetup(spec, Ground(), ContactParams(), "off", 1e-3, True),
+                   HoldProgram(), q0, qd0, 0.01)
+    g = spec.gravity
+    np.testing.assert_allclose(sim.joint_force[-1, 2:], -spec.foot_mass * g, rtol=1e-9)
+    np.testing.assert_allclose(sim.joint_force[-1, :2], -(spec.half_bar_mass + spec.foot_mass) * g,
+                               rtol=1e-9)
 
 
 def test_solution_does_not_depend_on_the_sampling_step():

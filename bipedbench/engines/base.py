@@ -4,7 +4,10 @@ An adapter is built from a :class:`SimSetup` (the spec, the ground, the contact 
 mode, dt). The gait driver then only ever calls:
 
 * ``set_state(q, qd)`` / ``get_state()``: the full planar state, see :mod:`bipedbench.state`;
-* ``foot_state()``: world positions and velocities of both point feet, (2, 2) each;
+* ``foot_state()``: world positions and velocities of both point feet, (2, 2) each: the
+  state at which the engine will apply the next step's foot forces (the current state for
+  most engines; pymunk, which applies forces at the end of its position update, reports the
+  end-of-step position and the mid-step velocity);
 * ``step(target_pos, target_vel, foot_forces)``: advance by one ``dt``; the four prescribed
   slides (knee0, knee1, ankle0, ankle1) must reach ``target_pos`` (m) with ``target_vel``
   (m/s) at the end of the step ("infinite-gain position control"); in ``shared`` contact
@@ -14,6 +17,9 @@ mode, dt). The gait driver then only ever calls:
 * ``joint_forces()``: the force each prescribed slide exerted over the last step (N,
   positive pushing the outer body away from the hip);
 * ``close()``.
+
+With ``SimSetup.fixed_hip`` the hip stays where ``set_state`` put it and its velocity is zero
+whatever ``qd`` said (adapters may reject a non-zero hip velocity).
 
 Frames: x forward, z up (a 2D engine with y up maps z to its y). Angles from the downward
 vertical, positive with the foot ahead of the hip.

@@ -26,15 +26,35 @@ scheme second order (exact in free fall) instead of first. So the adapter
   (dt/2) taken from x0 − v0·dt/2 on the first :meth:`step`, whose forces it reuses;
 * aims each slide's anchor at the program one step later than the driver's target,
   l(t_{n+2}) ≈ target_pos + target_vel·dt: the positions a step ends at were fixed by the
-  previous step's velocities, so that is the value the current solve controls.
+  previous step's velocities, so that is the value the current solve controls (aimed at
+  target_pos itself, the slides lag by one step: 3.3e-5 m off on the slope walk; aimed as
+  here, 2e-8 m).
+
+Where the shared law is evaluated. A force set on a body acts only in the kick at the END
+of the step, when every body is at x_{n+1} = x_n + w·dt (already fixed by the stored
+velocity w = v(t_n + dt/2)). So :meth:`foot_state` returns that end-of-step foot position
+and w, not the foot at t_n: the law is evaluated where and when pymunk applies it.
+Evaluated at t_n instead (the foot of :meth:`get_state`), the force would act one step
+late, and with the stiff regularized friction of a loaded stance foot (μ·F_n/v_eps ≈ 4e4
+N·s/m on a few kg, a time constant ~dt) the delay makes the scheme ring: 0.67 mm of hip
+deviation from the reference after 1 s at dt = 1e-4 and no clean first order in dt
+(0.88/0.67/0.41 mm at 2e-4/1e-4/5e-5 s), against 0.81/0.34/0.18 mm with the end-of-step
+evaluation, the same as MuJoCo, PyBullet and DART in the same check. (So a recorded
+shared-mode GRF sample is the law at the foot one dt after the sample's state.)
 
 Settings for SI at dt ~ 1e-4 instead of pymunk's 60 Hz game defaults: solver
-``iterations`` = :data:`ITERATIONS`, ``damping`` = 1 (none), sleeping off
-(``sleep_time_threshold`` = ∞), ``SolverMode.BASELINE`` (the reproducible scalar solver),
-``collision_slop`` = :data:`COLLISION_SLOP`, ``collision_bias`` from
-:data:`PENETRATION_TAU`. Forces set on a body are cleared by every step (checked), so the
-foot force is set before each step. :meth:`set_state` rebuilds the space, so no warm-start
-impulse or contact cache of an earlier run leaks into the next (determinism).
+``iterations`` = :data:`ITERATIONS` (:data:`NATIVE_ITERATIONS` with native contact),
+``damping`` = 1 (none), sleeping off (``sleep_time_threshold`` = ∞),
+``SolverMode.BASELINE`` (the reproducible scalar solver), ``collision_slop`` =
+:data:`COLLISION_SLOP`, ``collision_bias`` from :data:`PENETRATION_TAU`. Forces set on a
+body are cleared by every step (checked), so the foot force is set before each step.
+:meth:`set_state` rebuilds the space, so no warm-start impulse or contact cache of an
+earlier run leaks into the next (determinism; ~1 ms).
+
+Per step the adapter talks to pymunk's C library directly (``pymunk._chipmunk_cffi.lib``:
+``cpSpaceStep``, ``cpPivotJointSetAnchorA``, ``cpBodySetForce`` and the iterators behind
+``pymunk.batch``, on the objects' ``_space``/``_body``/``_constraint`` handles): pymunk's
+Python properties cost ~3 µs a call, which would triple the per-step overhead.
 
 * Shared contact: no collision shapes at all; the given ground force is the foot body's
   ``force`` (its COM is the foot point).
@@ -42,6 +62,10 @@ impulse or contact cache of an earlier run leaks into the next (determinism).
   the feet never touch each other) against a static thick ``Segment`` whose surface is the
   ground line shifted by −foot_radius along its normal. pymunk's contact is rigid
   (inelastic impulses, penetration removed by pseudo-velocities): no stiffness, no damping.
+  The pseudo-velocity moves only the foot; the ankle joint then pulls it back with a real
+  velocity, so a fast penetration correction becomes real motion (with a 2 ms time
+  constant the initial static sink of the stance foot launched the walker): hence the
+  slow :data:`PENETRATION_TAU`.
   Friction is Coulomb with the product of both shapes' coefficients (foot μ, ground 1);
   elasticity 0 on both. GRF: each foot's arbiters' ``total_impulse`` / dt (the impulse on
   the foot).
@@ -66,14 +90,19 @@ from pymunk._chipmunk_cffi import ffi, lib
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.state import NQ
 
-#: velocity-solver iterations per step. The joint tree is solved by Gauss–Seidel with warm
-#: starting; see the module docstring of the measurements for why this is enough
+#: velocity-solver (Gauss–Seidel, warm-started) iterations per step without native contact:
+#: the joint tree converges far below what matters here (the slides track to ~4e-8 m;
+#: 100 iterations change a 1 s walk by < 1e-7 m)
 ITERATIONS = 20
+#: iterations with native contact: a rigid touchdown's large impulse has to travel through
+#: the whole chain within the step; 20 leave the slides up to 2.8e-5 m off at impacts, 100
+#: keep them within 7.2e-6 m
+NATIVE_ITERATIONS = 100
 #: m, contact penetration pymunk leaves uncorrected (0 makes a resting contact chatter:
 #: it touches one step and floats the next)
 COLLISION_SLOP = 1.0e-6
 #: s, time constant with which native contact removes penetration beyond the slop
-PENETRATION_TAU = 2.0e-3
+PENETRATION_TAU = 0.05
 #: m, half thickness of the native ground segment (its centre line lies this far below
 #: the contact surface, so a foot cannot tunnel through it)
 GROUND_HALF_THICKNESS = 1.0
@@ -120,7 +149,7 @@ class PymunkEngine:
                       f"by pseudo-velocities with time constant {PENETRATION_TAU:g} s "
                       "(collision_bias = exp(-1/tau))"),
         NativeMapping("c", False, "rigid contact: no damping (an impact stops the normal "
-                      "velocity in one step)"),
+                      "velocity within a step or a few)"),
         NativeMapping("mu", True, "Shape.friction = mu on the foot circles, 1 on the ground "
                       "segment (pymunk multiplies them → mu); exact Coulomb"),
         NativeMapping("v_eps", False, "exact Coulomb friction in the impulse solver: no tanh "
@@ -150,18 +179,21 @@ class PymunkEngine:
         self.knee_base = c_shank - c_thigh
         #: distance of the foot below the shank COM at zero ankle offset (shank frame)
         self.ankle_base = s0 - c_shank
-        # batch readers: one preallocated buffer + iterator record each, reused every step
-        self._bbuf = pmbatch.Buffer()
+        # batch readers (pymunk.batch's iterators, called directly): one record and its
+        # arrays each, allocated once and freed with the adapter
+        self._bfloat = ffi.gc(lib.pmFloatArrayNew(_NF), lib.pmFloatArrayFree)
+        self._bint = ffi.gc(lib.pmIntArrayNew(0), lib.pmIntArrayFree)
         self._bdata = ffi.new("pmBatchedData *")
         self._bdata.fields = _BODY_FIELDS.value
-        self._bdata.floatArray = self._bbuf._float_arr
-        self._bdata.intArray = self._bbuf._int_arr
+        self._bdata.floatArray = self._bfloat
+        self._bdata.intArray = self._bint
         self._bfn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
-        self._abuf = pmbatch.Buffer()
+        self._afloat = ffi.gc(lib.pmFloatArrayNew(8), lib.pmFloatArrayFree)
+        self._aint = ffi.gc(lib.pmIntArrayNew(8), lib.pmIntArrayFree)
         self._adata = ffi.new("pmBatchedData *")
         self._adata.fields = _ARB_FIELDS.value
-        self._adata.floatArray = self._abuf._float_arr
-        self._adata.intArray = self._abuf._int_arr
+        self._adata.floatArray = self._afloat
+        self._adata.intArray = self._aint
         self._afn = ffi.addressof(lib, "pmSpaceArbiterIteratorFuncBatched")
         self._grf = [[0.0, 0.0], [0.0, 0.0]]
         self._ext = [[0.0, 0.0], [0.0, 0.0]]  # shared foot forces of the last step
@@ -176,7 +208,7 @@ class PymunkEngine:
         space = pymunk.Space()
         space.gravity = (0.0, -self.g)
         space.damping = 1.0
-        space.iterations = ITERATIONS
+        space.iterations = NATIVE_ITERATIONS if self.native else ITERATIONS
         space.sleep_time_threshold = _INF
         space.solver_mode = pymunk.SolverMode.BASELINE
         space.collision_slop = COLLISION_SLOP
@@ -233,16 +265,10 @@ class PymunkEngine:
                             slides[0][1]._constraint, slides[1][1]._constraint)
         self._foot_ptrs = (feet[0]._body, feet[1]._body)
         self._foot_ids = (feet[0].id, feet[1].id)
-        # the batch reader returns bodies in insertion order (static body last): check once
-        buf = pmbatch.Buffer()
-        pmbatch.get_space_bodies(space, pmbatch.BodyFields.BODY_ID, buf)
-        got = list(memoryview(buf.int_buf()).cast("P"))[:_NB]
-        if got != [b.id for b in bodies]:
-            raise RuntimeError("pymunk's batch body order differs from the insertion order")
 
     def _read(self) -> list[float]:
         """All bodies' (angle, x, y, vx, vy, w), flattened, 7 rows of 6."""
-        fa = self._bbuf._float_arr
+        fa = self._bfloat
         fa.num = 0
         lib.cpSpaceEachBody(self._sp, self._bfn, self._bdata)
         return ffi.unpack(fa.arr, _NF)
@@ -258,6 +284,7 @@ class PymunkEngine:
 
     # ------------------------------------------------------------------ state
     def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Rebuild the space and place every body from (q, qd) exactly."""
         q = np.array(q, dtype=float)
         qd = np.array(qd, dtype=float)
         if self.setup.fixed_hip:
@@ -285,18 +312,23 @@ class PymunkEngine:
                 rows[b + 4] = vz + rate * ez + dist * w * pz
                 rows[b + 5] = w if turns else 0.0
         self._write(rows)
+        if self._read() != rows:  # the batch reader walks the bodies in insertion order
+            raise RuntimeError("pymunk's batch body order differs from the insertion order")
         self._rows0 = rows  # the state at t0; its half step is pending
         self._new = rows
         self._old = rows
-        self._q0 = (q, qd)  # returned verbatim until the first step
+        self._q0 = (q, qd)
         self._fresh = True
         self._ext = [[0.0, 0.0], [0.0, 0.0]]
         self._grf = [[0.0, 0.0], [0.0, 0.0]]
-        self._jf = None
+        self._jf = [math.nan] * 4  # no step taken yet
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._fresh:
-            return self._q0[0].copy(), self._q0[1].copy()
+        """The state rebuilt from the bodies: slides projected on the thigh's axis.
+
+        Velocities are the mean of the stored (mid-step) velocities before and after the
+        last step; right after :meth:`set_state` both are the given ones.
+        """
         p, o = self._new, self._old
         x, z = p[1], p[2]
         vx, vz = 0.5 * (p[3] + o[3]), 0.5 * (p[4] + o[4])
@@ -309,19 +341,32 @@ class PymunkEngine:
             ex, ez = math.sin(phi), -math.cos(phi)
             kn = (p[sh + 1] - x) * ex + (p[sh + 2] - z) * ez - c_shank
             s = (p[ft + 1] - x) * ex + (p[ft + 2] - z) * ez
-            kd = (0.5 * (p[sh + 3] + o[sh + 3]) - vx) * ex + (0.5 * (p[sh + 4] + o[sh + 4]) - vz) * ez
-            sd = (0.5 * (p[ft + 3] + o[ft + 3]) - vx) * ex + (0.5 * (p[ft + 4] + o[ft + 4]) - vz) * ez
+            kd = ((0.5 * (p[sh + 3] + o[sh + 3]) - vx) * ex
+                  + (0.5 * (p[sh + 4] + o[sh + 4]) - vz) * ez)
+            sd = ((0.5 * (p[ft + 3] + o[ft + 3]) - vx) * ex
+                  + (0.5 * (p[ft + 4] + o[ft + 4]) - vz) * ez)
             q[2 + i], qd[2 + i] = phi, 0.5 * (p[th + 5] + o[th + 5])
             q[4 + i], qd[4 + i] = kn, kd
             q[6 + i], qd[6 + i] = s - s0 - kn, sd - kd
         return np.array(q), np.array(qd)
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        p, o = self._new, self._old
+        """The feet as the next step's force will find them (see the module docstring).
+
+        pymunk applies a force in the kick at the END of the step, when each foot is at
+        x + w·dt, already fixed by its stored velocity w = v(t + dt/2); so that position and
+        that velocity are returned, and the shared law is evaluated where it acts. Right
+        after :meth:`set_state` (the first step's half-kick acts at x0): the given state.
+        """
+        p = self._new
         a, b = _STRIDE * _FOOT[0], _STRIDE * _FOOT[1]
-        pos = np.array(((p[a + 1], p[a + 2]), (p[b + 1], p[b + 2])))
-        vel = np.array(((0.5 * (p[a + 3] + o[a + 3]), 0.5 * (p[a + 4] + o[a + 4])),
-                        (0.5 * (p[b + 3] + o[b + 3]), 0.5 * (p[b + 4] + o[b + 4]))))
+        if self._fresh:
+            return (np.array(((p[a + 1], p[a + 2]), (p[b + 1], p[b + 2]))),
+                    np.array(((p[a + 3], p[a + 4]), (p[b + 3], p[b + 4]))))
+        dt = self.dt
+        pos = np.array(((p[a + 1] + p[a + 3] * dt, p[a + 2] + p[a + 4] * dt),
+                        (p[b + 1] + p[b + 3] * dt, p[b + 2] + p[b + 4] * dt)))
+        vel = np.array(((p[a + 3], p[a + 4]), (p[b + 3], p[b + 4])))
         return pos, vel
 
     # ------------------------------------------------------------------ stepping
@@ -359,9 +404,12 @@ class PymunkEngine:
     def step(
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
     ) -> None:
-        tp = target_pos.tolist()
-        tv = target_vel.tolist()
-        forces = foot_forces.tolist() if (self.shared and foot_forces is not None) else None
+        tp = np.asarray(target_pos, dtype=float).tolist()
+        tv = np.asarray(target_vel, dtype=float).tolist()
+        forces = None
+        if self.shared:
+            forces = ([[0.0, 0.0], [0.0, 0.0]] if foot_forces is None
+                      else np.asarray(foot_forces, dtype=float).tolist())
         if self._fresh:
             self._half_step(tp, forces)
         dt = self.dt
@@ -382,7 +430,7 @@ class PymunkEngine:
 
     def _read_contacts(self) -> None:
         """Each foot's contact impulse of the last step / dt (the arbiters' total impulse)."""
-        fa, ia = self._abuf._float_arr, self._abuf._int_arr
+        fa, ia = self._afloat, self._aint
         fa.num = 0
         ia.num = 0
         lib.cpSpaceEachCachedArbiter(self._sp, self._afn, self._adata)
@@ -411,10 +459,15 @@ class PymunkEngine:
         self._grf = [[g0x, g0z], [g1x, g1z]]
 
     def foot_grf(self) -> np.ndarray:
+        """Ground force on each foot over the last step (shared: the forces given)."""
         return np.array(self._ext if self.shared else self._grf, dtype=float)
 
     def joint_forces(self) -> np.ndarray:
-        """Signed slide forces from the momentum balance of shank and foot over the step."""
+        """Signed slide forces from the momentum balance of shank and foot over the step.
+
+        Each step's constraint impulses act in its kick, i.e. at the step's end; the GRF of
+        the same step (given or native) is the one they balance. NaN before any step.
+        """
         if self._jf is not None:
             return np.array(self._jf)
         inv, g = 1.0 / self.dt, self.g

@@ -314,7 +314,7 @@ class ReferenceEngine:
                 S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid = legs[i]
                 grf[r, i] = fx, fz
                 hu = xdd * ux + zdd * uz  # ḧ·u
-                gu = g * (-uz)  # −g_vec·u = −(0,−g)·u
+                gu = g * uz  # −g_vec·u = −(0, −g)·u = g·u_z
                 fu = fx * ux + fz * uz
                 foot_u = hu + dfdd - df * phid * phid
                 shank_u = hu + kdd - ds * phid * phid
