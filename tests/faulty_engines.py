@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import os
 import time
 
@@ -33,6 +34,7 @@ class AbortEngine(_Stepped):
 
     def fault(self) -> None:
         if self.steps > 20:
+            faulthandler.disable()  # pytest's crash dump would only be noise here
             os.abort()
 
 

@@ -65,6 +65,8 @@ class BatchWalker:
             for gt in gaits
         ])
         self.psik = np.array([gt.psi_knee for gt in gaits], float)
+        #: per-foot contact switch (1 = the shared law, 0 = no contact for that foot)
+        self.mask = np.ones((2, 1))
 
     def subset(self, idx: np.ndarray) -> BatchWalker:
         out = object.__new__(BatchWalker)
@@ -105,7 +107,7 @@ class BatchWalker:
         vz = zd - dfd * c + df * s * phd
         delta = -(px * nx + pz * nz)
         fn = self.k * delta - self.c * (vx * nx + vz * nz)
-        fn = np.where((delta > 0) & (fn > 0), fn, 0.0)
+        fn = np.where((delta > 0) & (fn > 0), fn, 0.0) * self.mask
         vt = vx * nz - vz * nx
         ft = -self.mu * fn * np.tanh(vt / self.v_eps)
         fx, fz = fn * nx + ft * nz, fn * nz - ft * nx

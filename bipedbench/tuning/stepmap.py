@@ -22,6 +22,7 @@ vectorized RK4 of :mod:`bipedbench.tuning.search` instead (fast, for seeding).
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -38,6 +39,14 @@ NS = len(SECTION_NAMES)
 #: samples per step period when the reference is run through the driver (it is adaptive:
 #: the sample spacing only sets where states are reported)
 REFERENCE_SAMPLES = 64
+
+
+def fallen(q: np.ndarray, ground) -> bool:
+    """The driver's fall test (hip below 0.6 m from the ground, a leg beyond 1.2 rad, NaN)."""
+    if not np.all(np.isfinite(q)):
+        return True
+    nx, nz = ground.normal
+    return bool(q[X] * nx + q[Z] * nz < 0.6 or abs(q[PHI0]) > 1.2 or abs(q[PHI1]) > 1.2)
 
 
 def swap(s: np.ndarray) -> np.ndarray:
@@ -65,7 +74,8 @@ class StepMap:
     """
 
     def __init__(self, engine: str, scenario: Scenario, contact: str = "shared",
-                 dt: float | None = None, n_per_step: int = 4000):
+                 dt: float | None = None, n_per_step: int = 4000,
+                 rtol: float | None = None):
         g = scenario.gait
         r = g.ratio
         if abs(r - round(r)) > 1e-12 or int(round(r)) % 2 != 1:
@@ -73,6 +83,7 @@ class StepMap:
                              "the programs relabelled after one T_step")
         self.engine, self.scenario, self.contact = engine, scenario, contact
         self.n_per_step = n_per_step
+        self.rtol = rtol
         self.T = g.T_step
         base_dt = scenario.dt if dt is None else dt
         if engine == "reference":
@@ -85,7 +96,7 @@ class StepMap:
         """The same map for a gait with some fields changed (e.g. psi, T_step)."""
         scen = replace(self.scenario, gait=replace(self.scenario.gait, **changes))
         base_dt = self.scenario.dt
-        return StepMap(self.engine, scen, self.contact, base_dt, self.n_per_step)
+        return StepMap(self.engine, scen, self.contact, base_dt, self.n_per_step, self.rtol)
 
     # --- section <-> full state ----------------------------------------------------------
     def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,17 +131,39 @@ class StepMap:
         """One step of the map from s (through the driver, or the batch walker)."""
         if self.engine == "batch":
             return self.many(np.asarray(s, float)[None, :])[0]
-        from bipedbench.scenarios.driver import fall_reason, run
+        from bipedbench.scenarios.driver import run
 
         q0, qd0 = self.state(s)
+        if self.engine == "reference" and self.rtol is not None:
+            return self._step_reference_direct(q0, qd0)
+        kw = {}
+        if "record_dt" in inspect.signature(run).parameters:
+            kw["record_dt"] = self.T  # record t = 0 and t = T only
         rec = run(self.engine, self.scenario, self.contact, dt=self.dt,
-                  duration=self.T + self.dt, initial=(q0, qd0), stop_on_fall=False)
+                  duration=self.T + self.dt, initial=(q0, qd0), stop_on_fall=False, **kw)
         if len(rec.t) < 2 or abs(rec.t[-1] - self.T) > 1e-9 * max(1.0, self.T):
             return StepResult(np.full(NS, np.nan), float("nan"), False, rec.status)
         q1, qd1 = rec.q[-1], rec.qd[-1]
         s1 = swap(self.section(q1, qd1))
-        ok = bool(np.all(np.isfinite(s1))) and fall_reason(q1, self.scenario) is None
+        ok = bool(np.all(np.isfinite(s1))) and not fallen(q1, self.scenario.ground)
         return StepResult(s1, self.along(q1) - self.along(q0), ok, rec.status)
+
+    def _step_reference_direct(self, q0: np.ndarray, qd0: np.ndarray) -> StepResult:
+        """The reference solver at a chosen tolerance, without the driver (same equations)."""
+        from bipedbench.engines.base import SimSetup
+        from bipedbench.engines.reference import ReferenceEngine
+        sc = self.scenario
+        eng = ReferenceEngine(SimSetup(sc.body, sc.ground, sc.contact, self.contact, self.dt),
+                              rtol=self.rtol, atol=self.rtol * 1e-2)
+        eng.set_state(q0, qd0)
+        try:
+            q, qd, _, _ = eng.integrate(self.program, np.array([0.0, self.T]))
+        except RuntimeError as err:
+            return StepResult(np.full(NS, np.nan), float("nan"), False, str(err))
+        q1, qd1 = q[-1], qd[-1]
+        s1 = swap(self.section(q1, qd1))
+        ok = bool(np.all(np.isfinite(s1))) and not fallen(q1, sc.ground)
+        return StepResult(s1, self.along(q1) - self.along(q0), ok, "reference-direct")
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         return self.step(s).s_next
@@ -174,7 +207,7 @@ class StepMap:
 
     def with_gait_obj(self, gait: Gait) -> StepMap:
         return StepMap(self.engine, replace(self.scenario, gait=gait), self.contact,
-                       self.scenario.dt, self.n_per_step)
+                       self.scenario.dt, self.n_per_step, self.rtol)
 
     def evaluate(self, S: np.ndarray, gaits: list[Gait] | None = None,
                  workers: int | None = None) -> list[StepResult]:

@@ -1,0 +1,268 @@
+"""Periodic orbits of the step map: Levenberg–Marquardt shooting, Floquet multipliers, continuation.
+
+The unknowns are the section state s (7,) and optionally some gait fields p ("free", e.g.
+``("psi", "T_step")``); the residual is R(s, p) = P(s; p) − s with P the step map of
+:mod:`bipedbench.tuning.stepmap` (legs relabelled). Jacobians are forward finite
+differences, all columns evaluated in one call (a batch, or a process pool for engines).
+Floquet multipliers are the eigenvalues of ∂P/∂s at the solution (7×7, the position along
+the ground dropped).
+
+The trivial fixed point: a walker standing still on its stance leg with the legs together
+maps onto itself too (the programs are relabelled). Every solve rejects iterates that do
+not advance (hip displacement along the ground per step below ``min_advance``) or that fall.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from bipedbench.scenarios.gait import Gait
+from bipedbench.tuning.stepmap import NS, StepMap
+
+MIN_ADVANCE = 0.1  #: m per step: less is the standing fixed point (or a stall)
+
+
+@dataclass
+class Orbit:
+    """A periodic orbit (or the best iterate of a failed solve)."""
+
+    s: np.ndarray  #: (7,) section state on the orbit
+    gait: Gait  #: the gait with the free fields at their solved values
+    residual: float  #: max-norm of P(s) − s
+    multipliers: np.ndarray  #: complex (7,), by decreasing modulus
+    jacobian: np.ndarray  #: (7, 7) ∂P/∂s
+    advance: float  #: m, step length along the ground
+    converged: bool
+    iterations: int
+    engine: str
+    free: tuple[str, ...] = ()
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def max_multiplier(self) -> float:
+        return float(np.max(np.abs(self.multipliers))) if len(self.multipliers) else math.nan
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.max_multiplier < 1.0)
+
+
+def _gait_with(gait: Gait, free: Sequence[str], p: np.ndarray) -> Gait:
+    return replace(gait, **{k: float(v) for k, v in zip(free, p, strict=True)}) if free else gait
+
+
+def residual_batch(stepmap: StepMap, Z: np.ndarray, free: Sequence[str],
+                   workers: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """R for many unknown vectors Z (m, 7 + len(free)): residuals (m, 7), advance, ok."""
+    Z = np.atleast_2d(Z)
+    gaits = [_gait_with(stepmap.scenario.gait, free, z[NS:]) for z in Z] if free else None
+    res = stepmap.evaluate(Z[:, :NS], gaits, workers)
+    R = np.array([r.s_next - z[:NS] for r, z in zip(res, Z, strict=True)])
+    adv = np.array([r.advance for r in res])
+    ok = np.array([r.ok for r in res]) & np.all(np.isfinite(R), axis=1)
+    return R, adv, ok
+
+
+def jacobian(stepmap: StepMap, z: np.ndarray, free: Sequence[str], h: float = 1e-6,
+             workers: int | None = None, r0: np.ndarray | None = None):
+    """Forward-difference Jacobian of R at z (7, n) and R(z) (7,), all columns in one call."""
+    n = len(z)
+    Z = np.repeat(z[None, :], n + (r0 is None), axis=0)
+    hs = h * np.maximum(1.0, np.abs(z))
+    for j in range(n):
+        Z[j, j] += hs[j]
+    R, adv, ok = residual_batch(stepmap, Z, free, workers)
+    if r0 is None:
+        r0 = R[-1]
+    J = (R[:n] - r0[None, :]).T / hs[None, :]
+    return J, r0
+
+
+def multipliers(J_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Floquet multipliers from the residual Jacobian's state block: eig(∂P/∂s)."""
+    DP = J_R[:, :NS] + np.eye(NS)
+    ev = np.linalg.eigvals(DP)
+    return ev[np.argsort(-np.abs(ev))], DP
+
+
+def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol: float = 1e-10,
+                max_iter: int = 40, h: float = 1e-6, workers: int | None = None,
+                min_advance: float = MIN_ADVANCE, bounds: dict | None = None,
+                verbose: bool = False, callback: Callable | None = None) -> Orbit:
+    """Levenberg–Marquardt shooting for P(s; p) = s from s0 (and the gait's free fields).
+
+    Rejected trial points: non-finite, fallen, or advancing less than ``min_advance`` m per
+    step (the standing fixed point). ``bounds`` maps a free field to (lo, hi).
+    """
+    free = tuple(free)
+    gait0 = stepmap.scenario.gait
+    z = np.concatenate([np.asarray(s0, float), [getattr(gait0, k) for k in free]])
+    lo = np.full(len(z), -np.inf)
+    hi = np.full(len(z), np.inf)
+    for j, k in enumerate(free):
+        if bounds and k in bounds:
+            lo[NS + j], hi[NS + j] = bounds[k]
+    R, adv, ok = residual_batch(stepmap, z[None, :], free, workers)
+    r, a = R[0], adv[0]
+    if not ok[0] or a < min_advance:
+        r = np.full(NS, np.nan)
+    lam = 1e-3
+    history: list[float] = []
+    J = None
+    it = 0
+    for it in range(1, max_iter + 1):
+        err = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else math.inf
+        history.append(err)
+        if verbose:
+            print(f"  it {it:2d} |R|={err:.3e} lam={lam:.1e} z={np.array2string(z, precision=5)}")
+        if callback:
+            callback(it, z, err)
+        if err < tol or not math.isfinite(err):
+            break
+        J, r = jacobian(stepmap, z, free, h, workers, r0=r)
+        # scale columns
+        JtJ = J.T @ J
+        g = J.T @ r
+        improved = False
+        for _ in range(12):
+            Aug = JtJ + lam * np.diag(np.maximum(np.diag(JtJ), 1e-12))
+            try:
+                dz = -np.linalg.solve(Aug, g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            zt = np.clip(z + dz, lo, hi)
+            Rt, at, okt = residual_batch(stepmap, zt[None, :], free, workers)
+            rt = Rt[0]
+            if okt[0] and at[0] >= min_advance and np.linalg.norm(rt) < np.linalg.norm(r):
+                z, r, a = zt, rt, at[0]
+                lam = max(lam / 5, 1e-12)
+                improved = True
+                break
+            lam *= 8
+        if not improved:
+            break
+    err = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else math.inf
+    if J is None or err < tol:
+        J, r2 = jacobian(stepmap, z, free, h, workers, r0=r)
+    mult, DP = multipliers(J)
+    return Orbit(s=z[:NS].copy(), gait=_gait_with(gait0, free, z[NS:]), residual=err,
+                 multipliers=mult, jacobian=DP, advance=float(a), converged=err < tol,
+                 iterations=it, engine=stepmap.engine, free=free, history=history)
+
+
+def newton_fixed(stepmap: StepMap, s0: np.ndarray, **kw) -> Orbit:
+    """Square Newton/LM on the 7 section unknowns only (all gait fields fixed)."""
+    return solve_orbit(stepmap, s0, (), **kw)
+
+
+# --- pseudo-arclength continuation ------------------------------------------------------------
+@dataclass
+class ContinuationPoint:
+    value: float
+    orbit: Orbit
+
+
+def continuation(make_map: Callable[[float], StepMap], orbit: Orbit, start: float, stop: float,
+                 free: Sequence[str] = (), ds: float = 0.01, max_points: int = 50,
+                 h: float = 1e-6, tol: float = 1e-9, workers: int | None = None,
+                 verbose: bool = False) -> list[ContinuationPoint]:
+    """Pseudo-arclength continuation of an orbit in a scalar parameter λ (slope, A, …).
+
+    ``make_map(λ)`` gives the step map at λ; unknowns y = (s, p_free, λ); predictor along the
+    null vector of [∂R/∂(s,p), ∂R/∂λ], corrector by Newton on R = 0 plus the arclength
+    condition (minimum-norm steps when the free fields make the system underdetermined).
+    """
+    free = tuple(free)
+    gait = orbit.gait
+
+    def R_of(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        out_r, out_a, out_ok = [], [], []
+        # group by λ (one map per λ)
+        for y in Y:
+            mp = make_map(float(y[-1]))
+            mp = mp.with_gait_obj(replace(mp.scenario.gait, **{k: getattr(gait, k) for k in ()}))
+            R, a, ok = residual_batch(mp, y[None, :-1], free, workers)
+            out_r.append(R[0])
+            out_a.append(a[0])
+            out_ok.append(ok[0])
+        return np.array(out_r), np.array(out_a), np.array(out_ok)
+
+    def jac(y: np.ndarray, r0: np.ndarray) -> np.ndarray:
+        n = len(y)
+        hs = h * np.maximum(1.0, np.abs(y))
+        # the state/free columns share one map: batch them; the λ column separately
+        mp = make_map(float(y[-1]))
+        Z = np.repeat(y[None, :-1], n - 1, axis=0)
+        for j in range(n - 1):
+            Z[j, j] += hs[j]
+        R, _, _ = residual_batch(mp, Z, free, workers)
+        yl = y.copy()
+        yl[-1] += hs[-1]
+        Rl, _, _ = R_of(yl[None, :])
+        cols = np.vstack([R, Rl])
+        return (cols - r0[None, :]).T / hs[None, :]
+
+    y = np.concatenate([orbit.s, [getattr(orbit.gait, k) for k in free], [start]])
+    r0, _, _ = R_of(y[None, :])
+    r0 = r0[0]
+    J = jac(y, r0)
+    # tangent: null vector (last right-singular vector) oriented towards stop
+    _, _, Vt = np.linalg.svd(J)
+    tan = Vt[-1]
+    if np.sign(tan[-1]) != np.sign(stop - start):
+        tan = -tan
+    points = [ContinuationPoint(start, orbit)]
+    for _ in range(max_points):
+        yp = y + ds * tan
+        yc = yp.copy()
+        ok_pt = False
+        for _it in range(8):
+            rc, ac, okc = R_of(yc[None, :])
+            rc, ac, okc = rc[0], ac[0], okc[0]
+            if not okc or ac < MIN_ADVANCE:
+                break
+            arc = float(tan @ (yc - y) - ds)
+            err = max(float(np.max(np.abs(rc))), abs(arc))
+            if verbose:
+                print(f"   λ={yc[-1]:+.5f} |R|={err:.2e}")
+            if err < tol:
+                ok_pt = True
+                break
+            Jc = jac(yc, rc)
+            Aug = np.vstack([Jc, tan])
+            rhs = -np.concatenate([rc, [arc]])
+            dy = np.linalg.lstsq(Aug, rhs, rcond=None)[0]
+            yc = yc + dy
+        if not ok_pt:
+            ds /= 2
+            if abs(ds) < 1e-4:
+                break
+            continue
+        Jc = jac(yc, rc)
+        _, _, Vt = np.linalg.svd(Jc)
+        new_tan = Vt[-1]
+        if new_tan @ tan < 0:
+            new_tan = -new_tan
+        y, tan = yc, new_tan
+        mult, DP = multipliers(Jc[:, :-1])
+        orb = Orbit(s=y[:NS].copy(), gait=_gait_with(make_map(float(y[-1])).scenario.gait, free,
+                                                     y[NS:-1]),
+                    residual=float(np.max(np.abs(rc))), multipliers=mult, jacobian=DP,
+                    advance=float(ac), converged=True, iterations=_it, engine=orbit.engine,
+                    free=free)
+        points.append(ContinuationPoint(float(y[-1]), orb))
+        if verbose:
+            print(f"  point λ={y[-1]:+.5f} max|mult|={orb.max_multiplier:.3f}")
+        if (y[-1] - stop) * np.sign(stop - start) >= 0:
+            break
+        ds = min(ds * 1.5, 0.05)
+    return points
+
+
+__all__ = ["MIN_ADVANCE", "ContinuationPoint", "Orbit", "continuation", "jacobian",
+           "multipliers", "newton_fixed", "residual_batch", "solve_orbit"]

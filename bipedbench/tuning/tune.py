@@ -1,0 +1,339 @@
+"""The tuner: search, then refine to a periodic orbit, then store the gait (TOML).
+
+:func:`tune` is engine-agnostic. Without a seed it
+
+1. draws candidate gaits in a box around the scenario's (Latin hypercube over v0, v_sw,
+   φ_sw, φ0, T_step, A; ψ and r as the scenario has them) and scores each by its one-step
+   orbit residual |P(s) − s| on the batch walker (a far better predictor of a nearby
+   periodic orbit than steps walked: the orbits are unstable, so a random start walks 3–5
+   steps whatever its distance to an orbit);
+2. runs Levenberg–Marquardt shooting from the best seeds with ``free`` gait fields
+   (default T_step and A) on the reference solver at rtol 1e-8 (smooth step map);
+3. solves the square problem (gait fixed) in the target engine to ``tol`` — an unstable
+   orbit needs its own engine's orbit to walk;
+4. measures steps before fall from the orbit, and from the orbit pushed by 1e-9 … 1e-3 m/s
+   (the relation of steps to start precision), and writes the gait file.
+
+With ``seed`` (a stored gait file, or an :class:`~bipedbench.tuning.orbit.Orbit`) it starts
+at step 3 from that orbit (how the engines are seeded from the reference).
+
+Gait file (``bipedbench/scenarios/data/gaits/<scenario>-<engine>-<contact>.toml``)::
+
+    [gait]      the Gait fields, loadable into a Scenario (v0, v_sw, phi_sw, phi0: the
+                orbit's section state expressed as the mid-stance initial condition)
+    [contact]   the shared law's parameters the orbit was solved with
+    [ground]    slope
+    [orbit]     residual, multipliers_re, multipliers_im, max_multiplier, stable,
+                steps_before_fall, steps_walked, push_steps (push m/s -> steps), section
+                (7, named by section_names), q0, qd0 (full state at t = 0), engine, dt,
+                contact, advance_m, command, ...
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+import time
+from dataclasses import asdict, dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bipedbench.scenarios.gait import Gait
+from bipedbench.scenarios.scenario import Scenario
+from bipedbench.state import PHI1
+from bipedbench.tuning.orbit import Orbit, residual_batch, solve_orbit
+from bipedbench.tuning.stepmap import NS, SECTION_NAMES, StepMap, mid_stance_section
+
+#: default contact damping of the tuned gaits: restitution 0 (the paper's Table 1)
+RESTITUTION_ZERO_C = 1.0e4
+SEED_BOX: dict[str, tuple[float, float]] = {
+    "v0": (0.1, 0.9), "v_sw": (0.8, 3.5), "phi_sw": (-0.3, 0.3), "phi0": (-0.2, 0.2),
+    "T_step": (0.6, 1.6), "A": (0.01, 0.06),
+}
+PUSHES = (1e-9, 1e-6, 1e-3)
+
+
+@dataclass
+class TuneResult:
+    """What :func:`tune` found."""
+
+    scenario: Scenario  #: the scenario with the tuned gait (and contact) in it
+    orbit: Orbit
+    engine: str
+    contact: str
+    dt: float
+    steps_before_fall: int | None  #: from the orbit's state (None: did not fall in max_steps)
+    steps_walked: int
+    push_steps: dict[float, int] = field(default_factory=dict)
+    path: Path | None = None
+    command: str = ""
+    log: list[str] = field(default_factory=list)
+
+    @property
+    def gait(self) -> Gait:
+        return self.scenario.gait
+
+
+def gaits_dir() -> Path:
+    """The package's folder of stored tuned gaits."""
+    return Path(str(resources.files("bipedbench.scenarios") / "data" / "gaits"))
+
+
+def gait_path(scenario_name: str, engine: str, contact: str = "shared") -> Path:
+    return gaits_dir() / f"{scenario_name}-{engine}-{contact}.toml"
+
+
+# --- seeding ---------------------------------------------------------------------------------
+def seed_search(scenario: Scenario, n: int = 2000, box: dict | None = None, seed: int = 0,
+                free: tuple[str, ...] = ("T_step", "A"), keep: int = 8,
+                n_per_step: int = 2000) -> list[tuple[float, np.ndarray, Gait]]:
+    """Candidates scored by their one-step residual on the batch walker, best first."""
+    box = dict(box or SEED_BOX)
+    rng = np.random.default_rng(seed)
+    keys = list(box)
+    u = (np.argsort(rng.random((len(keys), n)), axis=1).T + rng.random((n, len(keys)))) / n
+    rows = [{k: float(box[k][0] + u[i, j] * (box[k][1] - box[k][0])) for j, k in enumerate(keys)}
+            for i in range(n)]
+    gaits = [replace(scenario.gait, **r) for r in rows]
+    S = np.array([mid_stance_section(scenario, g) for g in gaits])
+    mp = StepMap("batch", scenario, n_per_step=n_per_step)
+    Z = np.hstack([S, [[getattr(g, k) for k in free] for g in gaits]])
+    errs = np.full(n, np.inf)
+    for i in range(0, n, 250):
+        R, adv, ok = residual_batch(mp, Z[i:i + 250], free)
+        e = np.linalg.norm(R, axis=1)
+        errs[i:i + 250] = np.where(ok & (adv > 0.1), e, np.inf)
+    order = np.argsort(errs)[:keep]
+    return [(float(errs[i]), S[i], gaits[i]) for i in order if math.isfinite(errs[i])]
+
+
+# --- measuring -------------------------------------------------------------------------------
+def walk_from(engine: str, scenario: Scenario, q0, qd0, contact: str = "shared",
+              max_steps: int = 30, dt: float | None = None) -> tuple[int, bool, Any]:
+    """Steps walked from (q0, qd0) at clock 0 within max_steps + 2 periods; (steps, fell, rec)."""
+    from bipedbench.reports.metrics import compute_metrics
+    from bipedbench.scenarios.driver import run
+
+    dur = (max_steps + 2) * scenario.gait.T_step
+    rec = run(engine, scenario, contact, dt=dt, duration=dur, initial=(q0, qd0))
+    m = compute_metrics(rec)
+    return int(m["steps"]), m["status"] in ("fell", "diverged"), rec
+
+
+def gait_from_section(mp: StepMap, s: np.ndarray, gait: Gait) -> Gait:
+    """The orbit's section state written as the DESIGN §3 mid-stance initial condition."""
+    q, qd = mp.state(s)
+    jp, jv, _ = mp.program(0.0)
+    s1 = mp.scenario.body.foot_offset + jp[1] + jp[3]
+    sd1 = jv[1] + jv[3]
+    v_sw = qd[0] + sd1 * math.sin(q[PHI1]) + s1 * math.cos(q[PHI1]) * qd[PHI1]
+    return replace(gait, v0=float(qd[0]), v_sw=float(v_sw), phi_sw=float(q[PHI1]),
+                   phi0=float(q[2]))
+
+
+# --- the tuner -------------------------------------------------------------------------------
+def tune(engine: str, scenario: Scenario, contact: str = "shared",
+         seed_gait: Gait | None = None, seed: str | Path | Orbit | None = None,
+         free: tuple[str, ...] = ("T_step", "A"), n_candidates: int = 2000, n_seeds: int = 4,
+         tol: float = 1e-10, max_steps: int = 30, out: str | Path | None = None,
+         restitution_zero: bool = True, rng_seed: int = 0, verbose: bool = True,
+         command: str | None = None, max_iter: int = 20) -> TuneResult:
+    """Search, then refine to a periodic orbit in ``engine``, then write the gait file.
+
+    ``scenario``: a Scenario (its ground, knee program, ψ and r are kept). ``seed_gait``
+    centres the seed search on that gait; ``seed`` (a gait file or an Orbit) skips the
+    search and starts shooting from that orbit. ``free``: gait fields solved for with the
+    orbit in the reference (step 2), fixed afterwards. ``restitution_zero`` sets the shared
+    law's damping to 1e4 N s/m (see the module notes). ``out``: the file to write (default:
+    none; pass ``"default"`` for the package's ``<scenario>-<engine>-<contact>.toml``).
+    """
+    log: list[str] = []
+
+    def say(msg: str) -> None:
+        log.append(msg)
+        if verbose:
+            print(msg, flush=True)
+
+    t0 = time.time()
+    if restitution_zero and scenario.contact.c < RESTITUTION_ZERO_C:
+        scenario = replace(scenario, contact=replace(scenario.contact, c=RESTITUTION_ZERO_C))
+    orbit: Orbit | None = None
+    if seed is not None:
+        if isinstance(seed, Orbit):
+            orbit = seed
+        else:
+            scen_s, info = load_gait(seed, scenario)
+            scenario = scen_s
+            orbit = Orbit(s=np.array(info["section"]), gait=scen_s.gait, residual=info["residual"],
+                          multipliers=np.array([]), jacobian=np.eye(NS), advance=0.0,
+                          converged=True, iterations=0, engine=info["engine"])
+        scenario = replace(scenario, gait=orbit.gait)
+        say(f"seeded from {orbit.engine} orbit (residual {orbit.residual:.1e})")
+    else:
+        base = scenario if seed_gait is None else replace(scenario, gait=seed_gait)
+        cands = seed_search(base, n_candidates, seed=rng_seed, free=free, keep=n_seeds)
+        say(f"seed search: {n_candidates} candidates, best one-step residuals "
+            f"{[round(c[0], 3) for c in cands]}")
+        best: Orbit | None = None
+        for err, s0, g in cands:
+            mp = StepMap("reference", replace(base, gait=g), contact, rtol=1e-8)
+            o = solve_orbit(mp, s0, free=free, tol=1e-9, max_iter=30)
+            say(f"  LM from seed {err:.3f}: residual {o.residual:.2e}, step {o.advance:.3f} m, "
+                f"max|mult| {o.max_multiplier:.3f}")
+            if best is None or o.residual < best.residual:
+                best = o
+            if o.converged:
+                break
+        assert best is not None
+        orbit = best
+        scenario = replace(base, gait=orbit.gait)
+    # step 3: the square problem in the target engine
+    mp = StepMap(engine, scenario, contact)
+    # fixed-step engines apply the contact force from the step's start state, so their
+    # step map jumps (by ~1e-4) where a touchdown or lift-off moves across one time step:
+    # when the smooth piece's fixed point lies across such a jump, move the time grid
+    # (dt = T_step / N for another N, shifting the grid's phase at touchdown) and retry.
+    h = 1e-6 if engine == "reference" else 1e-8
+    final = None
+    n0 = max(1, round(scenario.gait.T_step / scenario.dt))
+    for k in (0, 1, 2, -1, 3, -2, 5, 7) if engine != "reference" else (0,):
+        dt_k = scenario.gait.T_step / (n0 + k) if engine != "reference" else None
+        mp_k = StepMap(engine, scenario, contact, dt=dt_k)
+        o = solve_orbit(mp_k, orbit.s if final is None else final.s, free=(), tol=tol,
+                        max_iter=max_iter, h=h)
+        if engine != "reference":
+            say(f"{engine}: dt = T_step/{n0 + k}: residual {o.residual:.1e}")
+        if final is None or o.residual < final.residual:
+            final, mp = o, mp_k
+        if o.converged:
+            break
+    assert final is not None
+    say(f"{engine}: orbit residual {final.residual:.2e} in {final.iterations} iterations, "
+        f"multipliers |.| {np.round(np.abs(final.multipliers[:3]), 4)}")
+    scen_final = replace(scenario, gait=gait_from_section(mp, final.s, final.gait))
+    q0, qd0 = mp.state(final.s)
+    steps, fell, _ = walk_from(engine, scen_final, q0, qd0, contact, max_steps, mp.dt)
+    say(f"{engine}: walks {steps} steps from the orbit ({'fell' if fell else 'still walking'})")
+    pushes = {}
+    for dv in PUSHES:
+        qdp = qd0.copy()
+        qdp[0] += dv
+        pushes[dv] = walk_from(engine, scen_final, q0, qdp, contact, max_steps, mp.dt)[0]
+    say(f"{engine}: steps after a push of ẋ by {pushes}")
+    cmd = command or (f"bipedbench tune --engine {shlex.quote(engine)} --scenario "
+                      f"{shlex.quote(scenario.name)} --contact {contact}")
+    res = TuneResult(scen_final, final, engine, contact, mp.dt, steps if fell else None, steps,
+                     pushes, None, cmd, log)
+    if out is not None:
+        path = gait_path(scenario.name, engine, contact) if str(out) == "default" else Path(out)
+        write_gait(res, path)
+        res.path = path
+        say(f"wrote {path} ({time.time() - t0:.0f} s)")
+    return res
+
+
+# --- the gait file ---------------------------------------------------------------------------
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return repr(v) if math.isfinite(v) else ('"nan"' if math.isnan(v) else '"inf"')
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v)} to TOML")
+
+
+def write_gait(res: TuneResult, path: str | Path) -> Path:
+    """Write a tuned gait file (see the module docstring for the tables)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sc, o = res.scenario, res.orbit
+    mp = StepMap(res.engine, sc, res.contact)
+    q0, qd0 = mp.state(o.s)
+    orbit = {
+        "engine": res.engine, "contact": res.contact, "dt": res.dt,
+        "residual": o.residual, "converged": o.converged,
+        "multipliers_re": [float(m.real) for m in o.multipliers],
+        "multipliers_im": [float(m.imag) for m in o.multipliers],
+        "max_multiplier": o.max_multiplier, "stable": o.stable,
+        "steps_before_fall": res.steps_before_fall if res.steps_before_fall is not None else -1,
+        "steps_walked": res.steps_walked,
+        "push_mps": [float(k) for k in res.push_steps],
+        "push_steps": [int(v) for v in res.push_steps.values()],
+        "advance_m": o.advance,
+        "section_names": list(SECTION_NAMES), "section": [float(x) for x in o.s],
+        "q0": [float(x) for x in q0], "qd0": [float(x) for x in qd0],
+        "command": res.command,
+    }
+    lines = [f"# tuned gait: scenario {sc.name}, engine {res.engine}, {res.contact} contact",
+             f"# regenerate: {res.command}", ""]
+    lines.append("[gait]")
+    for k, v in asdict(sc.gait).items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    lines += ["", "[contact]"]
+    for k, v in asdict(sc.contact).items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    lines += ["", "[ground]", f"slope = {_toml_value(sc.ground.slope)}", "", "[orbit]"]
+    for k, v in orbit.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scenario, dict]:
+    """A stored gait file applied to ``scenario`` (default: the file's scenario by name).
+
+    Returns (scenario with [gait], [contact] and [ground] applied, the [orbit] table).
+    Start a run on the orbit with ``initial=(np.array(orbit["q0"]), np.array(orbit["qd0"]))``.
+    """
+    import tomllib
+
+    from bipedbench.config import build
+    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.spec import ContactParams, Ground
+
+    path = Path(path)
+    data = tomllib.loads(path.read_text())
+    if scenario is None:
+        scenario = load_scenario(path.stem.split("-")[0])
+    scen = replace(scenario, gait=build(Gait, data["gait"]),
+                   contact=build(ContactParams, data.get("contact", {})),
+                   ground=build(Ground, data.get("ground", {"slope": scenario.ground.slope})))
+    return scen, data.get("orbit", {})
+
+
+def stored_gait(scenario_name: str, engine: str, contact: str = "shared"
+                ) -> tuple[Scenario, dict] | None:
+    """The package's tuned gait for (scenario, engine, contact), or None."""
+    p = gait_path(scenario_name, engine, contact)
+    return load_gait(p) if p.exists() else None
+
+
+__all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gaits_dir", "load_gait",
+           "seed_search", "stored_gait", "tune", "walk_from", "write_gait"]
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m bipedbench.tuning.tune SCENARIO ENGINE [SEED_GAIT_TOML]`` (the recorded
+    regeneration command until the CLI's ``bipedbench tune`` wraps :func:`tune`)."""
+    import sys
+
+    from bipedbench.scenarios.scenario import load_scenario
+
+    args = sys.argv[1:] if argv is None else argv
+    scen_name, engine = args[0], args[1]
+    seed = args[2] if len(args) > 2 else None
+    tune(engine, load_scenario(scen_name), seed=seed, out="default",
+         command=f"python -m bipedbench.tuning.tune {' '.join(args)}")
+
+
+if __name__ == "__main__":
+    main()
