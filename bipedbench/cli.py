@@ -31,6 +31,12 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario field, e.g. gait.v0=0.6 (repeatable)")
 
 
+def _gait_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gait", default="auto",
+                   help="auto (the tuned gait stored for the engine), none (the scenario's own) "
+                        "or a gait TOML from `bipedbench tune`")
+
+
 def _parallel_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
@@ -55,11 +61,11 @@ def cmd_engines(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from bipedbench.engines.registry import get_entry
-    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.scenarios.scenario import resolve_scenario
     from bipedbench.trial import run_trial, save_trial
 
-    scen = load_scenario(args.scenario, args.overrides)
     get_entry(args.engine)  # unknown engine -> error before anything runs
+    scen = resolve_scenario(args.scenario, args.overrides, args.engine, args.contact, args.gait)
     row, rec = run_trial(args.engine, scen, args.contact, args.dt, args.duration)
     if args.out:
         save_trial(Path(args.out), row, rec)
@@ -97,14 +103,53 @@ def cmd_compare(args: argparse.Namespace) -> int:
         engines=args.engines, scenarios=args.scenarios, contacts=args.contact,
         out=Path(args.out), duration=args.duration, overrides=args.overrides,
         workers=args.workers, csv=args.csv, force=args.force, timeout=args.timeout,
-        executor=args.executor, scheduler=args.scheduler,
+        executor=args.executor, scheduler=args.scheduler, gait=args.gait,
     )
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from bipedbench.engines.registry import get_entry
+    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.tuning.tune import tune
+
+    get_entry(args.engine)
+    scen = load_scenario(args.scenario, args.overrides)
+    command = "bipedbench " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+    res = tune(args.engine, scen, args.contact, seed=args.seed, out=args.out or "default",
+               n_candidates=args.candidates, rng_seed=args.rng_seed, command=command)
+    orbit = res.orbit
+    print(f"wrote {res.path}: residual {orbit.residual:.2e}, largest |multiplier| "
+          f"{max(abs(m) for m in orbit.multipliers):.3f}, steps before fall {res.steps_before_fall}")
+    return 0
 
 
 def cmd_check_engine(args: argparse.Namespace) -> int:
     from bipedbench.conformance import check_engine
 
     return check_engine(args.engine, contacts=args.contact, as_json=args.json)
+
+
+def _positive_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer >= 1")
+        return value
+    return parse
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from bipedbench.bench import run_bench
+
+    return run_bench(
+        engines=args.engines, contacts=args.contact, steps=args.steps, reps=args.reps,
+        as_json=args.json, rollout=args.rollout, sweep=args.sweep, sweep_trials=args.sweep_trials,
+        sweep_engine=args.sweep_engine, sweep_duration=args.sweep_duration,
+        workers=args.workers,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -123,7 +168,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive_float("--duration"), default=None, help="s")
     p.add_argument("--out", default=None, help="folder for trajectory.parquet and result.json")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    _gait_arg(p)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("tune", help="find a gait that walks and refine it to a periodic orbit")
+    p.add_argument("--engine", default="reference")
+    _scenario_args(p)
+    p.add_argument("--contact", choices=("shared", "native"), default="shared")
+    p.add_argument("--seed", default=None,
+                   help="a gait TOML to start from (e.g. the reference's); default: a random search")
+    p.add_argument("--candidates", type=int, default=2000, help="random starts of the search")
+    p.add_argument("--rng-seed", type=int, default=0)
+    p.add_argument("--out", default=None,
+                   help="gait TOML to write (default: the package's data/gaits/ file)")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("export", help="write the biped as MJCF or URDF")
     p.add_argument("--format", choices=("mjcf", "urdf"), required=True)
@@ -139,8 +197,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default="reports")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
+    _gait_arg(p)
     _parallel_args(p)
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("bench", help="harness vs bare-engine steps/s per engine and contact mode")
+    p.add_argument("--engines", default=None, help="comma-separated (default: all registered)")
+    p.add_argument("--contact", default="shared,native")
+    p.add_argument("--steps", type=_positive_int("--steps"), default=20_000,
+                   help="engine steps per timed run (default 20000 = 2 s at dt 1e-4)")
+    p.add_argument("--reps", type=_positive_int("--reps"), default=3,
+                   help="interleaved repetitions, best kept (default 3)")
+    p.add_argument("--rollout", action="store_true",
+                   help="also time MuJoCo's batched mujoco.rollout (native contact)")
+    p.add_argument("--sweep", action="store_true",
+                   help="also time a sweep of short trials with 1 and --workers workers")
+    p.add_argument("--sweep-trials", type=_positive_int("--sweep-trials"), default=16)
+    p.add_argument("--sweep-engine", default="mujoco")
+    p.add_argument("--sweep-duration", type=_positive_float("--sweep-duration"), default=1.0,
+                   help="s of simulated time per sweep trial")
+    p.add_argument("--workers", type=_positive_int("--workers"), default=2,
+                   help="workers of the parallel sweep (compared with 1)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")
     p.add_argument("engine", help="registered name or package.module:Class")

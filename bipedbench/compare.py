@@ -21,7 +21,7 @@ from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
-from bipedbench.scenarios.scenario import Scenario, load_scenario
+from bipedbench.scenarios.scenario import Scenario, load_scenario, resolve_scenario
 from bipedbench.spec import spec_hash
 from bipedbench.trial import atomic_write, run_trial, save_trial, trajectory_digest
 
@@ -49,9 +49,10 @@ def trial_folder(out: Path, engine: str, scen: Scenario, contact: str) -> Path:
 
 
 def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
-           duration: float | None, out: str, force: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+           duration: float | None, out: str, force: bool, gait: str = "auto",
+           ) -> tuple[dict[str, Any], dict[str, Any]]:
     """One trial in a worker: its result row and plot payload, from the cache when finished before."""
-    scen = load_scenario(scenario_name, overrides)
+    scen = resolve_scenario(scenario_name, overrides, engine, contact, gait)
     if duration is not None:
         scen = scen.with_overrides({"duration": duration})
     folder = trial_folder(Path(out), engine, scen, contact)
@@ -98,6 +99,7 @@ def compare(
     out: Path = Path("reports"), duration: float | None = None, overrides: list[str] | None = None,
     workers: int | None = None, csv: bool = False, force: bool = False,
     timeout: float | None = 900.0, executor: str = "local", scheduler: str | None = None,
+    gait: str = "auto",
 ) -> int:
     """Run the comparison and write the report; returns the exit status."""
     t0 = time.perf_counter()
@@ -117,7 +119,7 @@ def compare(
     rows: list[dict[str, Any]] = []
     payloads: dict[str, dict[str, Any]] = {}
     workers = workers or default_workers()
-    tasks = [(e, s, overrides, c, duration, str(out), force) for e, s, c in jobs]
+    tasks = [(e, s, overrides, c, duration, str(out), force, gait) for e, s, c in jobs]
     outcomes = run_tasks(_trial, tasks, workers, timeout, executor, scheduler)
     for index, status, value in tqdm(outcomes, total=len(tasks), desc="compare", unit="trial"):
         e, s, c = jobs[index]
@@ -150,7 +152,7 @@ def compare(
         "scenarios": ", ".join(scen_names), "contact modes": ", ".join(modes),
         "overrides": ", ".join(overrides) or "none",
         "duration": f"{duration} s" if duration else "each scenario's own",
-        "workers": workers,
+        "workers": workers, "gaits": gait,
     }
     det_section = {
         "id": "determinism", "title": "Determinism (measured)",

@@ -19,8 +19,8 @@ import numpy as np
 from bipedbench.engines.base import Capability, SimSetup, mode_capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.scenarios.driver import simulate
-from bipedbench.scenarios.gait import JointProgram, initial_state
-from bipedbench.scenarios.scenario import Scenario, load_scenario
+from bipedbench.scenarios.gait import Gait, JointProgram, initial_state
+from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 from bipedbench.state import NQ, PHI0, PHI1, PRESCRIBED, X, Z
 
@@ -72,7 +72,16 @@ class HoldProgram:
 
 
 def _level_scenario() -> Scenario:
-    return load_scenario("level")
+    """The foundation issue's fixed test gait (v0 = 0.5, v_sw = 1.7, φ_sw = 0, A = 3.64 cm,
+    T_step = 1.035 s, ψ = 0) under the DESIGN §2 default law, on level ground: pinned here,
+    independent of the shipped scenarios and tuned gaits."""
+    return Scenario(name="conformance-level", gait=Gait(), contact=ContactParams())
+
+
+def _slope_scenario() -> Scenario:
+    """The same on the paper's 0.2 rad slope with the knee program at θ = 0.27 rad."""
+    return Scenario(name="conformance-slope", ground=Ground(slope=0.2),
+                    gait=Gait(theta=0.27, knee=True), contact=ContactParams())
 
 
 def _setup(spec: BipedSpec, mode: str, dt: float = 1e-4, fixed_hip: bool = False,
@@ -185,8 +194,7 @@ def check_pendulum(cls: type, mode: str) -> list[CheckResult]:
 
 def check_tracking(cls: type, mode: str) -> list[CheckResult]:
     worst, details = 0.0, []
-    for name in ("level", "slope"):
-        scen = load_scenario(name)
+    for name, scen in (("level", _level_scenario()), ("slope", _slope_scenario())):
         program = JointProgram(scen.gait, scen.body, scen.ground)
         q0, qd0 = initial_state(scen.body, scen.gait, scen.ground, scen.contact)
         sim = simulate(cls, _setup(scen.body, mode, 1e-4, ground=scen.ground), program, q0, qd0,

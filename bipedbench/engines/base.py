@@ -18,6 +18,22 @@ mode, dt). The gait driver then only ever calls:
   positive pushing the outer body away from the hip);
 * ``close()``.
 
+Optional methods (the driver and the benchmark use them when present; "n/a" otherwise):
+
+* ``foot_state_flat()``: the numbers of ``foot_state()`` as a tuple of 8 plain Python
+  floats ``(p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)``, bit-identical to it. The stepped
+  driver then evaluates the shared law without building and unpacking two arrays per step
+  (about 1 µs of a 5–10 µs engine step).
+* ``bare_loop(n_steps, targets_pos, targets_vel)``: advance ``n_steps`` steps from the
+  current state in the tightest loop the engine's raw API allows, doing the same work as
+  ``step`` (the targets, in ``shared`` mode the shared law of
+  :class:`bipedbench.contact.ContactLaw` evaluated on the engine's foot state each step and
+  applied) but nothing else: no recording, no checks, no metrics. ``targets_pos`` and
+  ``targets_vel`` are ``(n_steps, 4)`` arrays, row n for the end of step n (as the driver
+  passes them). Must end in the same state as the driver's loop would (``get_state()``
+  after it is bit-identical to the driver's sample at that step); the floor that
+  ``bipedbench bench`` measures the harness against.
+
 With ``SimSetup.fixed_hip`` the hip stays where ``set_state`` put it and its velocity is zero
 whatever ``qd`` said (adapters may reject a non-zero hip velocity).
 

@@ -178,6 +178,11 @@ class DartEngine:
         self._grf = np.zeros((2, 2))
         self._grf_valid = True
         self._foot_names: dict[str, int] = {}
+        #: the feet's and the ground's ShapeNode wrappers, held so that dartpy (pybind11) hands
+        #: these same objects back from ``CollisionObject.getShapeFrame()``: ``foot_grf`` then
+        #: tells the feet by identity (a ``getName()`` costs ~4 µs, a whole engine step ~10)
+        self._foot_nodes: list = []
+        self._ground_node = None
         if self._mode == "native":
             self._build_native_contact(spec)
         elif self._mode not in ("shared", "off"):
@@ -196,6 +201,7 @@ class DartEngine:
             dynamics.setFrictionCoeff(mu)
             dynamics.setRestitutionCoeff(0.0)
             self._foot_names[f"foot{i}_sphere"] = i
+            self._foot_nodes.append(node)
         alpha = self.setup.ground.slope
         nx, nz = -math.sin(alpha), math.cos(alpha)
         half = GROUND_BOX[1] / 2.0
@@ -209,6 +215,7 @@ class DartEngine:
         tf.set_translation(centre)
         weld.setTransformFromParentBodyNode(tf)
         node = body.createShapeNode(_dyn.BoxShape(np.array(GROUND_BOX)), "ground_box")
+        self._ground_node = node
         node.createCollisionAspect()
         dynamics = node.createDynamicsAspect()
         dynamics.setFrictionCoeff(mu)
@@ -234,6 +241,11 @@ class DartEngine:
         return self._q, self._qd  # type: ignore[return-value]
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
+        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
+        return out[0], out[1]
+
+    def foot_state_flat(self) -> tuple[float, ...]:
+        """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""
         q, qd = self._state()
         x, z, p0, p1, k0, k1, a0, a1 = q.tolist()
         vx, vz, w0, w1, kd0, kd1, ad0, ad1 = qd.tolist()
@@ -241,26 +253,27 @@ class DartEngine:
         sa, ca, sb, cb = math.sin(p0), math.cos(p0), math.sin(p1), math.cos(p1)
         s_a, s_b = s0 + k0 + a0, s0 + k1 + a1
         sd_a, sd_b = kd0 + ad0, kd1 + ad1
-        pos = np.array(((x + s_a * sa, z - s_a * ca), (x + s_b * sb, z - s_b * cb)))
-        vel = np.array((
-            (vx + sd_a * sa + s_a * ca * w0, vz - sd_a * ca + s_a * sa * w0),
-            (vx + sd_b * sb + s_b * cb * w1, vz - sd_b * cb + s_b * sb * w1),
-        ))
-        return pos, vel
+        return (
+            x + s_a * sa, z - s_a * ca, x + s_b * sb, z - s_b * cb,
+            vx + sd_a * sa + s_a * ca * w0, vz - sd_a * ca + s_a * sa * w0,
+            vx + sd_b * sb + s_b * cb * w1, vz - sd_b * cb + s_b * sb * w1,
+        )
 
     def step(
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
     ) -> None:
         skel = self._skel
-        q = self._state()[0]
-        tail = self._cmd_tail
-        np.subtract(target_pos, q[4:], out=tail)
-        tail *= self._inv_dt
-        skel.setCommands(self._cmd)
+        q = self._q if self._q is not None else skel.getPositions()  # velocities not needed
+        _, _, _, _, k0, k1, a0, a1 = q.tolist()
+        t0, t1, t2, t3 = (target_pos.tolist() if isinstance(target_pos, np.ndarray)
+                          else [float(v) for v in target_pos])
+        inv, cmd = self._inv_dt, self._cmd  # (target − position)/dt, on floats
+        cmd[4], cmd[5], cmd[6], cmd[7] = (t0 - k0) * inv, (t1 - k1) * inv, (t2 - a0) * inv, \
+            (t3 - a1) * inv
+        skel.setCommands(cmd)
         if foot_forces is not None:
             f0, f1 = self._f3
-            f0[0], f0[1] = foot_forces[0, 0], foot_forces[0, 1]
-            f1[0], f1[1] = foot_forces[1, 0], foot_forces[1, 1]
+            (f0[0], f0[1]), (f1[0], f1[1]) = foot_forces.tolist()
             # world-frame force at the foot body's origin, which is the foot point and its COM
             self._feet[0].setExtForce(f0)
             self._feet[1].setExtForce(f1)
@@ -269,20 +282,90 @@ class DartEngine:
         self._q = self._qd = None
         self._grf_valid = foot_forces is not None or self._mode == "off"
 
+    def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
+        """The tightest raw-dartpy loop of the same work as ``step`` (the speed benchmark's floor).
+
+        Per step: positions (and in shared mode velocities) from the skeleton, the slides'
+        velocity commands, in shared mode the foot state on plain floats, the shared law and
+        ``setExtForce`` on each foot; ``world.step(False)``. No recording, no checks;
+        ``foot_grf``/``joint_forces`` are not kept up to date.
+        """
+        from bipedbench.contact import ContactLaw
+
+        skel, world = self._skel, self._world
+        get_q, get_qd, set_cmd, world_step = (skel.getPositions, skel.getVelocities,
+                                              skel.setCommands, world.step)
+        cmd, inv = self._cmd, self._inv_dt
+        targets = targets_pos.tolist()
+        if self._mode != "shared":
+            for n in range(n_steps):
+                _, _, _, _, k0, k1, a0, a1 = get_q().tolist()
+                t0, t1, t2, t3 = targets[n]
+                cmd[4], cmd[5], cmd[6], cmd[7] = (t0 - k0) * inv, (t1 - k1) * inv, \
+                    (t2 - a0) * inv, (t3 - a1) * inv
+                set_cmd(cmd)
+                world_step(False)
+            self._q = self._qd = None
+            return
+        law = ContactLaw(self.setup.contact, self.setup.ground)
+        if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
+            forces = np.zeros((2, 2))
+            for n in range(n_steps):
+                pos, vel = self.foot_state()
+                law.feet(pos, vel, forces)
+                self.step(targets_pos[n], targets_vel[n], forces)
+            return
+        force = law.force
+        f0, f1 = self._f3
+        set0, set1 = self._feet[0].setExtForce, self._feet[1].setExtForce
+        s0, sin, cos = self._s0, math.sin, math.cos
+        for n in range(n_steps):
+            x, z, p0, p1, k0, k1, a0, a1 = get_q().tolist()
+            vx, vz, w0, w1, kd0, kd1, ad0, ad1 = get_qd().tolist()
+            t0, t1, t2, t3 = targets[n]
+            cmd[4], cmd[5], cmd[6], cmd[7] = (t0 - k0) * inv, (t1 - k1) * inv, \
+                (t2 - a0) * inv, (t3 - a1) * inv
+            set_cmd(cmd)
+            s, sd, sp, cp = s0 + k0 + a0, kd0 + ad0, sin(p0), cos(p0)
+            t, td, sq, cq = s0 + k1 + a1, kd1 + ad1, sin(p1), cos(p1)
+            f0[0], f0[1], _ = force(x + s * sp, z - s * cp, vx + sd * sp + s * cp * w0,
+                                    vz - sd * cp + s * sp * w0)
+            f1[0], f1[1], _ = force(x + t * sq, z - t * cq, vx + td * sq + t * cq * w1,
+                                    vz - td * cq + t * sq * w1)
+            set0(f0)
+            set1(f1)
+            world_step(False)
+        self._q = self._qd = None
+
     def foot_grf(self) -> np.ndarray:
         if not self._grf_valid:
             self._grf_valid = True
-            grf = self._grf
-            grf[:] = 0.0
             names = self._foot_names
-            for contact in self._world.getLastCollisionResult().getContacts():
-                f = contact.force  # on the body of collisionObject1, world frame
-                for obj, sign in ((contact.collisionObject1, 1.0),
-                                  (contact.collisionObject2, -1.0)):
-                    leg = names.get(obj.getShapeFrame().getName())
+            foot0, foot1 = self._foot_nodes
+            ground = self._ground_node
+            g = [0.0, 0.0, 0.0, 0.0]  # (x, z) of foot 0, then of foot 1
+            result = self._world.getLastCollisionResult()
+            for i in range(result.getNumContacts()):
+                contact = result.getContact(i)
+                fx, fz, _ = contact.force.tolist()  # on the body of collisionObject1, world
+                frame = contact.collisionObject1.getShapeFrame()
+                # only the feet and the ground have shapes and self-collision is off, so a
+                # contact is foot–ground: when object 1 is a foot, object 2 is the ground
+                if frame is foot0 or frame is foot1:
+                    leg = 0 if frame is foot0 else 1
+                    g[2 * leg] += fx
+                    g[2 * leg + 1] += fz
+                    continue
+                for obj, sign in ((frame, 1.0),
+                                  (contact.collisionObject2.getShapeFrame(), -1.0)):
+                    if obj is ground:
+                        continue
+                    leg = 0 if obj is foot0 else 1 if obj is foot1 else names.get(obj.getName())
                     if leg is not None:
-                        grf[leg, 0] += sign * f[0]
-                        grf[leg, 1] += sign * f[1]
+                        g[2 * leg] += sign * fx
+                        g[2 * leg + 1] += sign * fz
+            grf = self._grf
+            grf[0, 0], grf[0, 1], grf[1, 0], grf[1, 1] = g
         return self._grf.copy()
 
     def joint_forces(self) -> np.ndarray:

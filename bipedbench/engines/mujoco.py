@@ -220,6 +220,11 @@ class MujocoEngine:
         return d.qpos[self._qadr], d.qvel[self._vadr]
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
+        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
+        return out[0], out[1]
+
+    def foot_state_flat(self) -> tuple[float, ...]:
+        """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""
         # same kinematics as bipedbench.state.foot_kinematics, on plain floats (fast);
         # MuJoCo's own xpos would be one step stale after mj_step
         d = self.data
@@ -236,12 +241,11 @@ class MujocoEngine:
         sp, cp = math.sin(p0), math.cos(p0)
         t, td = s0 + k1 + a1, kd1 + ad1
         sq, cq = math.sin(p1), math.cos(p1)
-        pos = np.array(((x + s * sp, z - s * cp), (x + t * sq, z - t * cq)))
-        vel = np.array((
-            (xd + sd * sp + s * cp * pd0, zd - sd * cp + s * sp * pd0),
-            (xd + td * sq + t * cq * pd1, zd - td * cq + t * sq * pd1),
-        ))
-        return pos, vel
+        return (
+            x + s * sp, z - s * cp, x + t * sq, z - t * cq,
+            xd + sd * sp + s * cp * pd0, zd - sd * cp + s * sp * pd0,
+            xd + td * sq + t * cq * pd1, zd - td * cq + t * sq * pd1,
+        )
 
     # --- stepping ----------------------------------------------------------------------
     def step(
@@ -249,13 +253,57 @@ class MujocoEngine:
     ) -> None:
         self._target[:] = target_pos
         if self._shared:
-            self._xfrc[:] = foot_forces
-            self._grf[:] = foot_forces
+            self._xfrc[:] = foot_forces  # kept by MuJoCo: it is also foot_grf()
         mujoco.mj_step(self.model, self.data)
+
+    def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
+        """The tightest raw-MuJoCo loop of the same work as ``step`` (the speed benchmark's floor).
+
+        Per step: the slide targets into ``eq_data``, in shared mode the foot state from
+        qpos/qvel on plain floats, the shared law on it and the forces into ``xfrc_applied``,
+        then ``mj_step``. No recording, no checks, no per-step copies.
+        """
+        if self._fixed:
+            raise NotImplementedError("bare_loop: not for a fixed hip")
+        m, d = self.model, self.data
+        mj_step = mujoco.mj_step
+        target = self._target
+        if not self._shared:
+            for n in range(n_steps):
+                target[:] = targets_pos[n]
+                mj_step(m, d)
+            return
+        from bipedbench.contact import ContactLaw
+
+        law = ContactLaw(self.setup.contact, self.setup.ground)
+        if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
+            forces = np.zeros((2, 2))
+            for n in range(n_steps):
+                pos, vel = self.foot_state()
+                law.feet(pos, vel, forces)
+                self.step(targets_pos[n], targets_vel[n], forces)
+            return
+        force = law.force
+        qpos, qvel, xfrc = d.qpos, d.qvel, self._xfrc
+        s0, sin, cos = self._s0, math.sin, math.cos
+        for n in range(n_steps):
+            x, z, p0, k0, a0, p1, k1, a1 = qpos.tolist()
+            xd, zd, pd0, kd0, ad0, pd1, kd1, ad1 = qvel.tolist()
+            s, sd, sp, cp = s0 + k0 + a0, kd0 + ad0, sin(p0), cos(p0)
+            t, td, sq, cq = s0 + k1 + a1, kd1 + ad1, sin(p1), cos(p1)
+            f0 = force(x + s * sp, z - s * cp, xd + sd * sp + s * cp * pd0,
+                       zd - sd * cp + s * sp * pd0)
+            f1 = force(x + t * sq, z - t * cq, xd + td * sq + t * cq * pd1,
+                       zd - td * cq + t * sq * pd1)
+            xfrc[0, 0], xfrc[0, 1], xfrc[1, 0], xfrc[1, 1] = f0[0], f0[1], f1[0], f1[1]
+            target[:] = targets_pos[n]
+            mj_step(m, d)
 
     def foot_grf(self) -> np.ndarray:
         if self._native_mode:
             return self._sensor.copy()
+        if self._shared:
+            return self._xfrc.copy()  # the forces given to the last step (zero after set_state)
         return self._grf.copy()
 
     def joint_forces(self) -> np.ndarray:

@@ -57,7 +57,6 @@ import pybullet as pb
 
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.export.urdf import FOOT_LINKS, JOINT_NAMES, to_urdf
-from bipedbench.state import NQ
 
 #: force cap of the position motors (N): large enough never to bind
 MOTOR_FORCE = 1.0e8
@@ -163,9 +162,7 @@ class PybulletEngine:
         self._zero4 = [0.0] * 4
         self._force4 = [MOTOR_FORCE] * 4
         self._one4 = [1.0] * 4
-        self._q = np.zeros(NQ)
-        self._qd = np.zeros(NQ)
-        self._states: list = []
+        self._states: list | None = None
         self._grf = np.zeros((2, 2))
 
     def _build_ground(self) -> None:
@@ -194,16 +191,19 @@ class PybulletEngine:
         # only the feet have collision shapes; loadURDF leaves self-collision off
 
     # --- state --------------------------------------------------------------------------
-    def _read(self) -> None:
-        self._states = st = pb.getJointStates(self.body, self.joints, physicsClientId=self._cid)
-        self._q[:] = [s[0] for s in st]
-        self._qd[:] = [s[1] for s in st]
+    def _read(self) -> list:
+        """The joint states after the last step, read from PyBullet once (lazily) and cached."""
+        st = self._states
+        if st is None:
+            self._states = st = pb.getJointStates(self.body, self.joints,
+                                                  physicsClientId=self._cid)
+        return st
 
     def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
         cid, body = self._cid, self.body
         for k, j in enumerate(self.joints):
             pb.resetJointState(body, j, float(q[k]), float(qd[k]), physicsClientId=cid)
-        self._read()
+        self._states = None
         if self.setup.fixed_hip:
             pb.setJointMotorControlArray(
                 body, self.joints[:2], pb.POSITION_CONTROL,
@@ -213,22 +213,27 @@ class PybulletEngine:
             )
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._q.copy(), self._qd.copy()
+        st = self._read()
+        return np.array([s[0] for s in st]), np.array([s[1] for s in st])
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        q, qd, s0 = self._q, self._qd, self.s0
-        pos = np.empty((2, 2))
-        vel = np.empty((2, 2))
-        for i in (0, 1):
-            phi, w = q[2 + i], qd[2 + i]
-            s = s0 + q[4 + i] + q[6 + i]
-            sd = qd[4 + i] + qd[6 + i]
-            sp, cp = math.sin(phi), math.cos(phi)
-            pos[i, 0] = q[0] + s * sp
-            pos[i, 1] = q[1] - s * cp
-            vel[i, 0] = qd[0] + sd * sp + s * cp * w
-            vel[i, 1] = qd[1] - sd * cp + s * sp * w
-        return pos, vel
+        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
+        return out[0], out[1]
+
+    def foot_state_flat(self) -> tuple[float, ...]:
+        """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""
+        # straight from the joint-state tuples
+        jx, jz, jp0, jp1, jk0, jk1, ja0, ja1 = self._read()
+        x, z, xd, zd = jx[0], jz[0], jx[1], jz[1]
+        s0, sin, cos = self.s0, math.sin, math.cos
+        p0, w0, p1, w1 = jp0[0], jp0[1], jp1[0], jp1[1]
+        s, sd, sp, cp = s0 + jk0[0] + ja0[0], jk0[1] + ja0[1], sin(p0), cos(p0)
+        t, td, sq, cq = s0 + jk1[0] + ja1[0], jk1[1] + ja1[1], sin(p1), cos(p1)
+        return (
+            x + s * sp, z - s * cp, x + t * sq, z - t * cq,
+            xd + sd * sp + s * cp * w0, zd - sd * cp + s * sp * w0,
+            xd + td * sq + t * cq * w1, zd - td * cq + t * sq * w1,
+        )
 
     # --- stepping -----------------------------------------------------------------------
     def step(
@@ -238,7 +243,7 @@ class PybulletEngine:
         if foot_forces is not None:
             g = self._grf
             g[:] = foot_forces
-            f0x, f0z, f1x, f1z = g[0, 0], g[0, 1], g[1, 0], g[1, 1]
+            (f0x, f0z), (f1x, f1z) = g.tolist()
             on0 = f0x != 0.0 or f0z != 0.0
             on1 = f1x != 0.0 or f1z != 0.0
             if on0 or on1:
@@ -258,7 +263,69 @@ class PybulletEngine:
             velocityGains=self._one4, physicsClientId=cid,
         )
         pb.stepSimulation(physicsClientId=cid)
-        self._read()
+        self._states = None  # read on demand: a native-contact step needs no joint states
+
+    def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
+        """The tightest raw-PyBullet loop of the same work as ``step`` (the speed benchmark's floor).
+
+        Per step: in shared mode the joint states, the foot state on plain floats, the shared
+        law and ``applyExternalForce`` at the cached link position (as ``step``); the slide
+        motors; ``stepSimulation``. No recording, no checks (the adapter's cached joint
+        states are dropped: read again on demand).
+        """
+        from bipedbench.contact import ContactLaw
+
+        cid, body, joints, prescribed = self._cid, self.body, self.joints, self.prescribed
+        foot0, foot1 = self.feet
+        feet = self.feet
+        zero4, force4, one4 = self._zero4, self._force4, self._one4
+        motors, step_sim = pb.setJointMotorControlArray, pb.stepSimulation
+        control = pb.POSITION_CONTROL
+        targets = targets_pos.tolist()
+        if self.mode != "shared":
+            for n in range(n_steps):
+                motors(body, prescribed, control, targetPositions=targets[n],
+                       targetVelocities=zero4, forces=force4, positionGains=one4,
+                       velocityGains=one4, physicsClientId=cid)
+                step_sim(physicsClientId=cid)
+            self._states = None
+            return
+        law = ContactLaw(self.setup.contact, self.setup.ground)
+        if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
+            forces = np.zeros((2, 2))
+            for n in range(n_steps):
+                pos, vel = self.foot_state()
+                law.feet(pos, vel, forces)
+                self.step(targets_pos[n], targets_vel[n], forces)
+            return
+        force = law.force
+        joint_states, link_states, apply = pb.getJointStates, pb.getLinkStates, pb.applyExternalForce
+        world = pb.WORLD_FRAME
+        s0, sin, cos = self.s0, math.sin, math.cos
+        for n in range(n_steps):
+            jx, jz, jp0, jp1, jk0, jk1, ja0, ja1 = joint_states(body, joints,
+                                                                physicsClientId=cid)
+            x, z, xd, zd = jx[0], jz[0], jx[1], jz[1]
+            p0, pd0, p1, pd1 = jp0[0], jp0[1], jp1[0], jp1[1]
+            s, sd, sp, cp = s0 + jk0[0] + ja0[0], jk0[1] + ja0[1], sin(p0), cos(p0)
+            t, td, sq, cq = s0 + jk1[0] + ja1[0], jk1[1] + ja1[1], sin(p1), cos(p1)
+            f0x, f0z, _ = force(x + s * sp, z - s * cp, xd + sd * sp + s * cp * pd0,
+                                zd - sd * cp + s * sp * pd0)
+            f1x, f1z, _ = force(x + t * sq, z - t * cq, xd + td * sq + t * cq * pd1,
+                                zd - td * cq + t * sq * pd1)
+            on0 = f0x != 0.0 or f0z != 0.0
+            on1 = f1x != 0.0 or f1z != 0.0
+            if on0 or on1:
+                ls = link_states(body, feet, computeForwardKinematics=0, physicsClientId=cid)
+                if on0:
+                    apply(body, foot0, (f0x, 0.0, f0z), ls[0][0], world, physicsClientId=cid)
+                if on1:
+                    apply(body, foot1, (f1x, 0.0, f1z), ls[1][0], world, physicsClientId=cid)
+            motors(body, prescribed, control, targetPositions=targets[n],
+                   targetVelocities=zero4, forces=force4, positionGains=one4,
+                   velocityGains=one4, physicsClientId=cid)
+            step_sim(physicsClientId=cid)
+        self._states = None
 
     def foot_grf(self) -> np.ndarray:
         if self.mode != "native":
@@ -274,7 +341,7 @@ class PybulletEngine:
         return grf
 
     def joint_forces(self) -> np.ndarray:
-        st = self._states
+        st = self._read()
         return np.array([st[4][3], st[5][3], st[6][3], st[7][3]])
 
     def close(self) -> None:

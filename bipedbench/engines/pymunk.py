@@ -358,16 +358,19 @@ class PymunkEngine:
         that velocity are returned, and the shared law is evaluated where it acts. Right
         after :meth:`set_state` (the first step's half-kick acts at x0): the given state.
         """
+        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
+        return out[0], out[1]
+
+    def foot_state_flat(self) -> tuple[float, ...]:
+        """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""
         p = self._new
         a, b = _STRIDE * _FOOT[0], _STRIDE * _FOOT[1]
+        vax, vaz, vbx, vbz = p[a + 3], p[a + 4], p[b + 3], p[b + 4]
         if self._fresh:
-            return (np.array(((p[a + 1], p[a + 2]), (p[b + 1], p[b + 2]))),
-                    np.array(((p[a + 3], p[a + 4]), (p[b + 3], p[b + 4]))))
+            return p[a + 1], p[a + 2], p[b + 1], p[b + 2], vax, vaz, vbx, vbz
         dt = self.dt
-        pos = np.array(((p[a + 1] + p[a + 3] * dt, p[a + 2] + p[a + 4] * dt),
-                        (p[b + 1] + p[b + 3] * dt, p[b + 2] + p[b + 4] * dt)))
-        vel = np.array(((p[a + 3], p[a + 4]), (p[b + 3], p[b + 4])))
-        return pos, vel
+        return (p[a + 1] + vax * dt, p[a + 2] + vaz * dt, p[b + 1] + vbx * dt,
+                p[b + 2] + vbz * dt, vax, vaz, vbx, vbz)
 
     # ------------------------------------------------------------------ stepping
     def _aim(self, targets: list[float]) -> None:
@@ -404,18 +407,28 @@ class PymunkEngine:
     def step(
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
     ) -> None:
-        tp = np.asarray(target_pos, dtype=float).tolist()
-        tv = np.asarray(target_vel, dtype=float).tolist()
+        ndarray = np.ndarray
+        tp = (target_pos.tolist() if type(target_pos) is ndarray
+              else np.asarray(target_pos, dtype=float).tolist())
+        tv = (target_vel.tolist() if type(target_vel) is ndarray
+              else np.asarray(target_vel, dtype=float).tolist())
         forces = None
         if self.shared:
             forces = ([[0.0, 0.0], [0.0, 0.0]] if foot_forces is None
+                      else foot_forces.tolist() if type(foot_forces) is ndarray
                       else np.asarray(foot_forces, dtype=float).tolist())
         if self._fresh:
             self._half_step(tp, forces)
         dt = self.dt
         # the solve now fixes where the NEXT step ends: aim at the program at t + 2 dt
-        self._aim([tp[0] + dt * tv[0], tp[1] + dt * tv[1], tp[2] + dt * tv[2],
-                   tp[3] + dt * tv[3]])
+        # (what _aim does, inlined: this is the hot path)
+        kb, ab = self.knee_base, self.ankle_base
+        k0, k1, a0, a1 = self._slide_ptrs
+        set_anchor = lib.cpPivotJointSetAnchorA
+        set_anchor(k0, (0.0, -(kb + (tp[0] + dt * tv[0]))))
+        set_anchor(k1, (0.0, -(kb + (tp[1] + dt * tv[1]))))
+        set_anchor(a0, (0.0, -(ab + (tp[2] + dt * tv[2]))))
+        set_anchor(a1, (0.0, -(ab + (tp[3] + dt * tv[3]))))
         if forces is not None:
             set_force = lib.cpBodySetForce
             set_force(self._foot_ptrs[0], forces[0])
@@ -427,6 +440,77 @@ class PymunkEngine:
         self._jf = None
         if self.native:
             self._read_contacts()
+
+    def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
+        """The tightest raw-chipmunk loop of the same work as ``step`` (the speed benchmark's floor).
+
+        Per step: the four slide anchors aimed as in ``step``; in shared mode both feet's
+        position and velocity from ``cpBodyGetPosition``/``cpBodyGetVelocity``, the shared
+        law at the end-of-step foot (as :meth:`foot_state`) and ``cpBodySetForce``; then
+        ``cpSpaceStep``. The first step after :meth:`set_state` (its half step) and the last
+        one go through :meth:`step` (the last one so that ``get_state`` has the body rows
+        before and after it). No recording, no checks.
+        """
+        from bipedbench.contact import ContactLaw
+
+        if n_steps <= 0:
+            return
+        law = ContactLaw(self.setup.contact, self.setup.ground) if self.shared else None
+        if law is not None and law.gated:  # the stateful touchdown rule: the law's own entry
+            forces = np.zeros((2, 2))
+            for n in range(n_steps):
+                pos, vel = self.foot_state()
+                law.feet(pos, vel, forces)
+                self.step(targets_pos[n], targets_vel[n], forces)
+            return
+        def harness_step(n: int) -> None:
+            forces = None
+            if law is not None:
+                forces = np.zeros((2, 2))
+                law.feet(*self.foot_state(), forces)
+            self.step(targets_pos[n], targets_vel[n], forces)
+
+        tps, tvs = targets_pos.tolist(), targets_vel.tolist()
+        first, last = 0, n_steps - 1
+        if self._fresh:  # the half step
+            harness_step(0)
+            first = 1
+        if first > last:
+            return
+        dt, space = self.dt, self._sp
+        kb, ab = self.knee_base, self.ankle_base
+        k0, k1, a0, a1 = self._slide_ptrs
+        set_anchor, space_step = lib.cpPivotJointSetAnchorA, lib.cpSpaceStep
+        if not self.shared:
+            for n in range(first, last):
+                t0, t1, t2, t3 = tps[n]
+                d0, d1, d2, d3 = tvs[n]
+                set_anchor(k0, (0.0, -(kb + (t0 + dt * d0))))
+                set_anchor(k1, (0.0, -(kb + (t1 + dt * d1))))
+                set_anchor(a0, (0.0, -(ab + (t2 + dt * d2))))
+                set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
+                space_step(space, dt)
+        else:
+            force = law.force
+            f0p, f1p = self._foot_ptrs
+            get_pos, get_vel, set_force = lib.cpBodyGetPosition, lib.cpBodyGetVelocity, \
+                lib.cpBodySetForce
+            for n in range(first, last):
+                t0, t1, t2, t3 = tps[n]
+                d0, d1, d2, d3 = tvs[n]
+                set_anchor(k0, (0.0, -(kb + (t0 + dt * d0))))
+                set_anchor(k1, (0.0, -(kb + (t1 + dt * d1))))
+                set_anchor(a0, (0.0, -(ab + (t2 + dt * d2))))
+                set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
+                pa, va, pb, vb = get_pos(f0p), get_vel(f0p), get_pos(f1p), get_vel(f1p)
+                vax, vay, vbx, vby = va.x, va.y, vb.x, vb.y
+                f0x, f0z, _ = force(pa.x + vax * dt, pa.y + vay * dt, vax, vay)
+                f1x, f1z, _ = force(pb.x + vbx * dt, pb.y + vby * dt, vbx, vby)
+                set_force(f0p, (f0x, f0z))
+                set_force(f1p, (f1x, f1z))
+                space_step(space, dt)
+        self._new = self._read()
+        harness_step(last)
 
     def _read_contacts(self) -> None:
         """Each foot's contact impulse of the last step / dt (the arbiters' total impulse)."""

@@ -10,6 +10,7 @@ A run ends early when the walker falls (hip closer than 0.6 m to the ground, a l
 
 from __future__ import annotations
 
+import math
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -183,6 +184,14 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     at the sample time; in shared mode the GRF is the law's force at that state (as the
     reference reports it), in native mode the mean of the engine's force over the
     interval up to the next sample (so impulsive rigid contacts keep their impulse).
+
+    Written for speed (the harness is benchmarked against a bare engine loop,
+    :mod:`bipedbench.bench`): one outer iteration per sample, methods bound once, the law
+    on plain floats (``ContactLaw.force``, fed by the adapter's optional
+    ``foot_state_flat()`` when it has one; ``ContactLaw.feet`` only for the stateful
+    touchdown rule), the native GRF summed in floats and stored once per sample, and the
+    fall test on floats with :func:`fall_reason` called only when it may fire. The results
+    are bit-identical to the straightforward loop (same operations in the same order).
     """
     shared = setup.mode == "shared"
     law = ContactLaw(setup.contact, setup.ground) if shared else None
@@ -191,28 +200,69 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     report_jf = Capability.JOINT_FORCES in adapter.capabilities
     forces = np.zeros((2, 2)) if shared else None
     get_state, foot_state, step = adapter.get_state, adapter.foot_state, adapter.step
+    foot_grf, joint_forces = adapter.foot_grf, adapter.joint_forces
+    plain = shared and not law.gated  # the stateless law: two force() calls on floats
+    # optional adapter fast path (see bipedbench.engines.base): the feet as 8 floats
+    flat = getattr(adapter, "foot_state_flat", None) if plain else None
+    force = law.force if shared else None
     feet = law.feet if shared else None
     ground = setup.ground
+    nx, nz = ground.normal
+    isfinite = math.isfinite
+    g00 = g01 = g10 = g11 = 0.0  # native: running sums of foot_grf() / every over a sample
     r = -1
-    for n in range(n_steps):
-        record = n % every == 0
-        if record:
+    try:
+        for start in range(0, n_steps, every):
             r += 1
             qn, qdn = get_state()
             q[r], qd[r] = qn, qdn
-            why = fall_reason(qn, ground)
-            if why is not None and (stop_on_fall or why.startswith("diverged")):
-                return r + 1, why
-        if shared:
-            pos, vel = foot_state()
-            feet(pos, vel, forces)
-            if record:
-                grf[r] = forces
-        step(targets_pos[n], targets_vel[n], forces)
-        if not shared:
-            grf[r] += adapter.foot_grf() / every
-        if record and report_jf:
-            jf[r] = adapter.joint_forces()
+            ql = qn.tolist()
+            x, z, p0, p1 = ql[X], ql[Z], ql[PHI0], ql[PHI0 + 1]
+            if not isfinite(sum(ql)) or (stop_on_fall and (
+                    x * nx + z * nz < FALL_HIP_HEIGHT or abs(p0) > FALL_LEG_ANGLE
+                    or abs(p1) > FALL_LEG_ANGLE)):
+                why = fall_reason(qn, ground)
+                if why is not None and (stop_on_fall or why.startswith("diverged")):
+                    return r + 1, why
+            stop = min(start + every, n_steps)
+            if shared:
+                for n in range(start, stop):
+                    if flat is not None:
+                        p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = flat()
+                        f0x, f0z, _ = force(p0x, p0z, v0x, v0z)
+                        f1x, f1z, _ = force(p1x, p1z, v1x, v1z)
+                        forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
+                    elif plain:
+                        pos, vel = foot_state()
+                        (p0x, p0z), (p1x, p1z) = pos.tolist()
+                        (v0x, v0z), (v1x, v1z) = vel.tolist()
+                        f0x, f0z, _ = force(p0x, p0z, v0x, v0z)
+                        f1x, f1z, _ = force(p1x, p1z, v1x, v1z)
+                        forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
+                    else:
+                        pos, vel = foot_state()
+                        feet(pos, vel, forces)
+                    if n == start:
+                        grf[r] = forces
+                    step(targets_pos[n], targets_vel[n], forces)
+                    if n == start and report_jf:
+                        jf[r] = joint_forces()
+            else:
+                for n in range(start, stop):
+                    step(targets_pos[n], targets_vel[n], None)
+                    (a, b), (c, d) = foot_grf().tolist()
+                    g00 += a / every
+                    g01 += b / every
+                    g10 += c / every
+                    g11 += d / every
+                    if n == start and report_jf:
+                        jf[r] = joint_forces()
+                grf[r] = ((g00, g01), (g10, g11))
+                g00 = g01 = g10 = g11 = 0.0
+    except BaseException:
+        if not shared and r >= 0:
+            grf[r] = ((g00, g01), (g10, g11))  # what the failed sample had gathered
+        raise
     if not shared and n_steps % every:
         grf[r] *= every / (n_steps % every)  # the last interval was shorter
     return r + 1, None

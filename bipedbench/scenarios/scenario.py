@@ -8,7 +8,7 @@ live in ``bipedbench/scenarios/data/NAME.toml``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -95,6 +95,56 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     data = load_toml(path)
     data.setdefault("name", path.stem)
     scen = scenario_from_mapping(data, source)
+    if overrides:
+        try:
+            scen = scen.with_overrides(overrides)
+        except SpecError as err:
+            raise err.with_source("--set") from None
+    return scen
+
+
+def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto") -> Scenario:
+    """``scen`` with a stored tuned gait applied: its gait, contact law, orbit start state and dt.
+
+    ``gait`` is ``auto`` (the package's gait for this scenario, engine and contact mode; else
+    this engine's shared-contact gait; else the reference's; else the scenario's own), ``none``
+    (the scenario's own gait) or the path of a gait TOML written by ``bipedbench tune``.
+    Only built-in scenarios have stored gaits.
+    """
+    from bipedbench.tuning.tune import gait_path, load_gait
+
+    if gait == "none":
+        return scen
+    if gait == "auto":
+        candidates = [gait_path(scen.name, engine, contact), gait_path(scen.name, engine, "shared"),
+                      gait_path(scen.name, "reference", "shared")]
+        path = next((p for p in candidates if p.exists()), None)
+        if path is None or scen.name not in builtin_names():
+            return scen
+    else:
+        path = Path(gait)
+        if not path.exists():
+            raise SpecError("--gait", gait, "is not a file (use auto, none or a gait TOML)")
+    try:
+        tuned, orbit = load_gait(path, scen)
+    except SpecError as err:
+        raise err.with_source(f"gait {path.name}") from None
+    changes: dict[str, Any] = {"gait_source": path.name}
+    if orbit.get("q0") and orbit.get("qd0"):
+        changes["initial"] = Initial(tuple(orbit["q0"]), tuple(orbit["qd0"]))
+    if orbit.get("engine") == engine and engine != "reference" and orbit.get("dt"):
+        changes["dt"] = float(orbit["dt"])  # the orbit is a fixed point of this time grid
+    return replace(tuned, **changes)
+
+
+def resolve_scenario(
+    name_or_path: str | Path, overrides: list[str] | None = None, engine: str | None = None,
+    contact: str = "shared", gait: str = "auto",
+) -> Scenario:
+    """The scenario a run uses: loaded, its tuned gait for ``engine`` applied, then ``--set``."""
+    scen = load_scenario(name_or_path)
+    if engine is not None:
+        scen = with_tuned_gait(scen, engine, contact, gait)
     if overrides:
         try:
             scen = scen.with_overrides(overrides)

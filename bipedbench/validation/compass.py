@@ -1,0 +1,786 @@
+"""The passive compass gait (issue 9): the published rigid model, and the same gait in every engine.
+
+Goswami, Thuilot & Espiau (1998) walk a compass — a hip point mass m_H and two rigid,
+kneeless legs of length L = a + b with a point mass m at distance b from the hip (a from
+the foot) — down a slope φ with no actuation. A step is a swing phase (the stance foot a
+frictionless pin, the swing leg a free pendulum from the hip) ended by an instantaneous,
+perfectly inelastic heel strike, after which the legs swap roles. The heel strike conserves
+the whole walker's angular momentum about the impact point and the trailing leg's about the
+hip (the only impulse acts at the landing foot); the old stance foot leaves the ground. The
+swing foot's scuffing near mid-stance is ignored. Goswami et al. use a = b = 0.5 m,
+m_H = 10 kg, m = 5 kg (μ = m_H/m = 2, β = b/a = 1) and find a stable period-one gait at
+φ = 3°.
+
+Conventions here are bipedbench's (:mod:`bipedbench.state`): angles from the downward
+vertical, positive with the foot ahead of the hip; the ground slope α is positive uphill
+towards +x, so the published 3° downhill walk is α = −3° (walking towards +x). On the
+ground line a heel strike happens when both feet are on it: φ_stance + φ_swing = 2α with the
+swing foot ahead; the half inter-leg angle at impact is θ = (φ_front − φ_rear)/2.
+
+What this module computes:
+
+* :class:`RigidCompass`: the published hybrid model (swing EOM + impact map), for the paper's
+  point masses or for exactly the spec's mass distribution (thigh/shank halves with their own
+  inertia, the 1 g point feet), and its period-one limit cycle by Newton shooting on the
+  post-impact Poincaré section (:meth:`RigidCompass.limit_cycle`, a :class:`RigidCycle`).
+* :class:`EngineCompassMap`: the same gait in any registered engine through the driver with the
+  shared contact law (``contact.touchdown = "ahead"``, the scuffing treatment). Section: the
+  instant the landing foot touches the ground (its penetration δ crosses 0), legs relabelled
+  (the leg in stance = leg 0), the position along the ground dropped: the 7-vector of
+  :mod:`bipedbench.tuning.stepmap` (h, φ0, φ1, ẋ, ż, φ̇0, φ̇1). Each evaluation runs one
+  step through :func:`bipedbench.scenarios.driver.run` sampled every dt and locates the next
+  touchdown by cubic Hermite interpolation of the samples. :func:`find_engine_cycle` solves
+  P(s) = s by Newton with a finite-difference Jacobian (its eigenvalues: the Floquet
+  multipliers per step) and reports the step period, θ at touchdown, the leg rates just after
+  the impact (when the trailing foot's force first returns to zero) and the impact duration.
+* :func:`run_compass_validation` (all engines, the stiffness sweep, a JSON) and
+  :func:`compass_report_section` (a table for ``reports.html.render(extra_sections=...)``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from bipedbench.scenarios.scenario import Scenario, load_scenario
+from bipedbench.spec import BipedSpec
+from bipedbench.state import NQ, PHI0, PHI1, X, Z
+
+SCENARIO = "compass-gait"
+SLOPE_DEG = 3.0
+ALPHA = -math.radians(SLOPE_DEG)  #: rad, bipedbench's slope (uphill positive): 3° downhill
+
+#: What the literature gives for this walker, and where. No table of the limit cycle's step
+#: period or impact angle for a = b = 0.5, μ = 2, φ = 3° could be found in the sources
+#: searched (the 1996 INRIA report and the 1998 IJRR paper present them as figures); the
+#: published *model* is therefore solved here and its cycle is the published value.
+PUBLISHED = {
+    "model": "compass gait: hip point mass m_H, point-mass legs, rigid instantaneous inelastic "
+             "heel strike conserving angular momentum, scuffing ignored",
+    "params": {"m_H": 10.0, "m": 5.0, "a": 0.5, "b": 0.5, "slope_deg": SLOPE_DEG},
+    "source": "A. Goswami, B. Thuilot, B. Espiau, 'A study of the passive gait of a "
+              "compass-like biped robot: symmetry and chaos', Int. J. Robotics Research "
+              "17(12):1282-1301, 1998; and INRIA research report RR-2996 (1996), 'Compass-like "
+              "biped robot Part I: Stability and bifurcation of passive gaits'",
+    "values_note": "no tabulated step period or impact angle found in the searched sources; "
+                   "'published' values below are the published model's limit cycle solved "
+                   "here (RigidCompass.published().limit_cycle()); the paper reports that this "
+                   "walker has a unique stable period-one (symmetric) gait at 3°, the first "
+                   "period doubling occurring at a steeper slope",
+}
+
+
+# =============================================================================================
+# The rigid (published) model
+# =============================================================================================
+@dataclass(frozen=True)
+class RigidCycle:
+    """A period-one limit cycle of the rigid compass (the post-impact section state x)."""
+
+    x: np.ndarray  #: (3,) post-impact (φ_stance, φ̇_stance, φ̇_swing); φ_swing = 2α − φ_stance
+    period: float  #: s, step period
+    theta: float  #: rad, half inter-leg angle at impact
+    pre: np.ndarray  #: (4,) just before impact: φ_rear, φ_front, φ̇_rear, φ̇_front
+    post: np.ndarray  #: (4,) just after impact, same legs: φ_rear, φ_front, φ̇_rear, φ̇_front
+    multipliers: np.ndarray  #: complex (3,), eigenvalues of the step map's Jacobian
+    residual: float  #: max |P(x) − x|
+    step_length: float  #: m, along the ground
+    speed: float  #: m/s, along the ground
+    iterations: int = 0
+
+    @property
+    def max_multiplier(self) -> float:
+        return float(np.max(np.abs(self.multipliers)))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "period_s": self.period, "theta_rad": self.theta,
+            "x_post": [float(v) for v in self.x],
+            "pre_impact": dict(zip(("phi_rear", "phi_front", "phid_rear", "phid_front"),
+                                   map(float, self.pre), strict=True)),
+            "post_impact": dict(zip(("phi_rear", "phi_front", "phid_rear", "phid_front"),
+                                    map(float, self.post), strict=True)),
+            "multipliers": [[float(m.real), float(m.imag)] for m in self.multipliers],
+            "max_multiplier": self.max_multiplier, "residual": self.residual,
+            "step_length_m": self.step_length, "speed_m_s": self.speed,
+        }
+
+
+@dataclass(frozen=True)
+class RigidCompass:
+    """The hybrid compass model: each leg a set of bodies (mass kg, distance from hip m, own
+    inertia kg m²) on a rigid leg whose foot is at ``L`` from the hip; a hip point mass."""
+
+    m_hip: float = 10.0
+    L: float = 1.0
+    bodies: tuple[tuple[float, float, float], ...] = ((5.0, 0.5, 0.0),)
+    alpha: float = ALPHA
+    g: float = 9.81
+
+    @classmethod
+    def published(cls, alpha: float = ALPHA) -> RigidCompass:
+        """Goswami et al.'s walker: m_H = 10, m = 5 at b = 0.5 from the hip, L = 1."""
+        return cls(10.0, 1.0, ((5.0, 0.5, 0.0),), alpha)
+
+    @classmethod
+    def from_spec(cls, spec: BipedSpec, alpha: float) -> RigidCompass:
+        """Exactly the spec's walker made rigid (slides at zero): thigh, shank, foot."""
+        return cls(spec.torso_mass, spec.foot_offset,
+                   tuple((m, d, inertia) for _, m, d, inertia in spec.segments()),
+                   alpha, spec.gravity)
+
+    # --- leg sums ---------------------------------------------------------------------------
+    @property
+    def _sums(self) -> tuple[float, float, float, float, float]:
+        m = sum(b[0] for b in self.bodies)
+        s1 = sum(b[0] * b[1] for b in self.bodies)
+        s2 = sum(b[0] * b[1] ** 2 + b[2] for b in self.bodies)
+        L = self.L
+        # stance leg about its foot: Σ m (L−d)² + I
+        st = sum(b[0] * (L - b[1]) ** 2 + b[2] for b in self.bodies)
+        k_st = sum(b[0] * (L - b[1]) for b in self.bodies)
+        return m, s1, s2, st, k_st
+
+    @property
+    def total_mass(self) -> float:
+        return self.m_hip + 2 * self._sums[0]
+
+    # --- swing phase -------------------------------------------------------------------------
+    def rhs(self, t: float, y: np.ndarray) -> list[float]:
+        """y = (φs, φw, φ̇s, φ̇w) with the stance foot pinned; d/dt y."""
+        ps, pw, ws, ww = y
+        m, s1, s2, st, k_st = self._sums
+        L, g = self.L, self.g
+        d = ps - pw
+        cd, sd = math.cos(d), math.sin(d)
+        M11 = self.m_hip * L * L + st + m * L * L
+        M12 = -L * s1 * cd
+        M22 = s2
+        K = self.m_hip * L + k_st + m * L
+        r1 = L * s1 * sd * ww * ww + g * K * math.sin(ps)
+        r2 = -L * s1 * sd * ws * ws - g * s1 * math.sin(pw)
+        det = M11 * M22 - M12 * M12
+        return [ws, ww, (M22 * r1 - M12 * r2) / det, (M11 * r2 - M12 * r1) / det]
+
+    def energy(self, y: np.ndarray) -> float:
+        """J, swing-phase energy with the stance foot at the origin (conserved)."""
+        ps, pw, ws, ww = y
+        m, s1, s2, st, k_st = self._sums
+        L = self.L
+        M11 = self.m_hip * L * L + st + m * L * L
+        M12 = -L * s1 * math.cos(ps - pw)
+        T = 0.5 * M11 * ws * ws + M12 * ws * ww + 0.5 * s2 * ww * ww
+        V = self.g * ((self.m_hip * L + k_st + m * L) * math.cos(ps) - s1 * math.cos(pw))
+        return T + V
+
+    def strike_gap(self, y: np.ndarray) -> float:
+        """φs + φw − 2α: zero when both feet are on the ground line."""
+        return y[0] + y[1] - 2 * self.alpha
+
+    # --- full planar model (hip x, z and both leg angles): impact and momenta ---------------
+    def _full_mass(self, phi: tuple[float, float]) -> np.ndarray:
+        m, s1, s2, _, _ = self._sums
+        M = np.zeros((4, 4))
+        M[0, 0] = M[1, 1] = self.total_mass
+        for i, p in enumerate(phi):
+            w = (math.cos(p), math.sin(p))
+            M[0, 2 + i] = M[2 + i, 0] = s1 * w[0]
+            M[1, 2 + i] = M[2 + i, 1] = s1 * w[1]
+            M[2 + i, 2 + i] = s2
+        return M
+
+    def _foot_jac(self, phi: tuple[float, float], leg: int) -> np.ndarray:
+        J = np.zeros((2, 4))
+        J[0, 0] = J[1, 1] = 1.0
+        J[0, 2 + leg] = self.L * math.cos(phi[leg])
+        J[1, 2 + leg] = self.L * math.sin(phi[leg])
+        return J
+
+    def full_velocity(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hip-coordinate state of a swing-phase y, stance foot at the origin: q (4,), q̇ (4,)."""
+        ps, pw, ws, ww = y
+        L = self.L
+        q = np.array([-L * math.sin(ps), L * math.cos(ps), ps, pw])
+        qd = np.array([-L * math.cos(ps) * ws, -L * math.sin(ps) * ws, ws, ww])
+        return q, qd
+
+    def impact(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heel strike of the swing (front) leg: velocities before → after, same leg labels.
+
+        Solves M (q̇⁺ − q̇⁻) = Jᵀ Λ, J q̇⁺ = 0 with J the landing foot's Jacobian: an impulse
+        at the landing foot only, which stops it. Returns (q̇⁻, q̇⁺) in (x, z, φs, φw).
+        """
+        q, qd = self.full_velocity(y)
+        phi = (q[2], q[3])
+        M = self._full_mass(phi)
+        J = self._foot_jac(phi, 1)
+        K = np.zeros((6, 6))
+        K[:4, :4], K[:4, 4:], K[4:, :4] = M, -J.T, J
+        sol = np.linalg.solve(K, np.concatenate([M @ qd, np.zeros(2)]))
+        return qd, sol[:4]
+
+    def angular_momentum(self, q: np.ndarray, qd: np.ndarray, about: np.ndarray,
+                         leg: int | None = None) -> float:
+        """kg m²/s, about the point ``about`` (world x, z), of the whole walker or one leg.
+
+        Sign: counter-clockwise in the x–z plane (x forward, z up) is positive."""
+        hip, hipd = q[:2], qd[:2]
+        parts = []
+        if leg is None:
+            parts.append((self.m_hip, hip, hipd, 0.0, 0.0))
+        legs = (0, 1) if leg is None else (leg,)
+        for i in legs:
+            p, pd = q[2 + i], qd[2 + i]
+            u = np.array([math.sin(p), -math.cos(p)])
+            w = np.array([math.cos(p), math.sin(p)])
+            for m, d, inertia in self.bodies:
+                parts.append((m, hip + d * u, hipd + d * w * pd, inertia, pd))
+        h = 0.0
+        for m, r, v, inertia, omega in parts:
+            rr = r - about
+            # x forward, z up: ω about +y is clockwise in x–z; use the planar cross r × v
+            h += m * (rr[0] * v[1] - rr[1] * v[0]) - inertia * omega
+        return h
+
+    # --- the step map on the post-impact section ---------------------------------------------
+    def swing(self, y0: np.ndarray, t_max: float = 5.0, min_theta: float = 0.02):
+        """Integrate one swing phase from y0 to the heel strike (swing foot ahead by 2·min_theta).
+
+        Returns (t_strike, y_pre) or None (no strike: fell or stalled)."""
+        def strike(t, y):
+            return self.strike_gap(y)
+        strike.terminal = True
+        strike.direction = -1.0
+
+        def fall(t, y):
+            return abs(y[0]) - 1.2
+        fall.terminal = True
+        t0, y = 0.0, np.asarray(y0, float)
+        for _ in range(20):
+            sol = solve_ivp(self.rhs, (t0, t_max), y, method="DOP853", rtol=1e-12, atol=1e-12,
+                            events=(strike, fall))
+            if sol.status != 1 or len(sol.t_events[1]):
+                return None
+            t0, y = float(sol.t[-1]), sol.y[:, -1]
+            # a crossing with the feet close together is the mid-stance scuff: ignored
+            if y[1] - self.alpha > min_theta and self.alpha - y[0] > min_theta:
+                return t0, y
+            # step past the rejected crossing before looking for the next one
+            nudge = solve_ivp(self.rhs, (t0, t0 + 1e-6), y, method="DOP853", rtol=1e-12,
+                              atol=1e-12)
+            t0, y = t0 + 1e-6, nudge.y[:, -1]
+        return None
+
+    def step(self, x: np.ndarray):
+        """One step from the post-impact state x = (φs, φ̇s, φ̇w): (x_next, T, y_pre, qd⁻, qd⁺).
+
+        None when the walker does not reach a heel strike."""
+        ps = float(x[0])
+        y0 = np.array([ps, 2 * self.alpha - ps, x[1], x[2]])
+        out = self.swing(y0)
+        if out is None:
+            return None
+        T, y_pre = out
+        qd_minus, qd_plus = self.impact(y_pre)
+        # relabel: the front (swing) leg becomes the stance leg
+        x_next = np.array([y_pre[1], qd_plus[3], qd_plus[2]])
+        return x_next, T, y_pre, qd_minus, qd_plus
+
+    def limit_cycle(self, x0: np.ndarray | None = None, tol: float = 1e-11,
+                    max_iter: int = 30, h: float = 1e-7) -> RigidCycle:
+        """Newton shooting for P(x) = x (central-difference Jacobian), from x0 or a seed found
+        by iterating the (stable) map from a generic post-impact state."""
+        x = np.array([0.2, -1.2, -0.3] if x0 is None else x0, float)
+        if x0 is None:
+            for _ in range(60):  # the published gait is stable: iterate to the basin
+                out = self.step(x)
+                if out is None:
+                    raise RuntimeError("the rigid compass fell while seeding its limit cycle")
+                x = out[0]
+        it = 0
+        for it in range(1, max_iter + 1):  # noqa: B007 - reported after the loop
+            out = self.step(x)
+            if out is None:
+                raise RuntimeError(f"the rigid compass fell during Newton at x={x}")
+            r = out[0] - x
+            if np.max(np.abs(r)) < tol:
+                break
+            DP = self._jac(x, h)
+            x = x - np.linalg.solve(DP - np.eye(3), r)
+        out = self.step(x)
+        assert out is not None
+        x_next, T, y_pre, _, qd_plus = out
+        DP = self._jac(x, h)
+        mult = np.linalg.eigvals(DP)
+        mult = mult[np.argsort(-np.abs(mult))]
+        L = self.L
+        theta = 0.5 * (y_pre[1] - y_pre[0])
+        step_len = 2 * L * math.sin(theta)
+        pre = np.array([y_pre[0], y_pre[1], y_pre[2], y_pre[3]])
+        post = np.array([y_pre[0], y_pre[1], qd_plus[2], qd_plus[3]])
+        return RigidCycle(x=x, period=T, theta=theta, pre=pre, post=post, multipliers=mult,
+                          residual=float(np.max(np.abs(x_next - x))), step_length=step_len,
+                          speed=step_len / T, iterations=it)
+
+    def _jac(self, x: np.ndarray, h: float) -> np.ndarray:
+        DP = np.empty((3, 3))
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = h
+            a, b = self.step(x + e), self.step(x - e)
+            if a is None or b is None:
+                raise RuntimeError("the rigid compass fell inside a finite difference")
+            DP[:, j] = (a[0] - b[0]) / (2 * h)
+        return DP
+
+
+# =============================================================================================
+# The same gait in an engine (shared contact law, touchdown = "ahead")
+# =============================================================================================
+SECTION = ("h", "phi_stance", "phi_landing", "xd", "zd", "phid_stance", "phid_landing")
+
+
+def _swap(s: np.ndarray) -> np.ndarray:
+    return np.asarray(s, float)[[0, 2, 1, 3, 4, 6, 5]]
+
+
+@dataclass
+class StepOutcome:
+    """One evaluation of the engine's step map from a touchdown to the next one."""
+
+    s_next: np.ndarray  #: (7,) section state at the next touchdown, legs relabelled
+    ok: bool
+    reason: str = ""
+    period: float = math.nan  #: s, touchdown to touchdown
+    theta: float = math.nan  #: rad, half inter-leg angle at the next touchdown
+    advance: float = math.nan  #: m, hip displacement along the ground
+    impact_duration: float = math.nan  #: s, touchdown until the landing foot has stopped
+    post_rates: tuple[float, float] = (math.nan, math.nan)  #: rad/s (trailing, landing) then
+    wall_s: float = 0.0
+    liftoff: float = math.nan  #: s, touchdown to the trailing foot's lift-off
+    bounces: int = 0  #: re-touchdowns of the landing foot during the step
+
+
+class EngineCompassMap:
+    """The compass gait's step map in one engine (see the module docstring for the section).
+
+    s = (h, φ_stance, φ_landing, ẋ, ż, φ̇_stance, φ̇_landing) at the instant the landing
+    foot (leg 1) touches the ground (its δ = 0) while the stance foot (leg 0) carries the
+    walker. The map runs one step through the driver (sampled every dt) and locates the
+    next touchdown of leg 0 by cubic Hermite interpolation between the two samples that
+    bracket its δ = 0 crossing.
+    """
+
+    def __init__(self, engine: str, scenario: Scenario, horizon: float = 1.0):
+        self.engine, self.scenario = engine, scenario
+        self.horizon = horizon  #: s, simulated per evaluation (must exceed the step period)
+        spec, ground = scenario.body, scenario.ground
+        self.s0 = spec.foot_offset
+        self.n = np.array(ground.normal)
+        self.t = np.array(ground.tangent)
+
+    def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Full (q, qd) for section state s, the stance foot near along = 0."""
+        q, qd = np.zeros(NQ), np.zeros(NQ)
+        u0 = np.array([math.sin(s[1]), -math.cos(s[1])])
+        along = -self.s0 * float(u0 @ self.t)
+        q[X], q[Z] = along * self.t + s[0] * self.n
+        q[PHI0], q[PHI1] = s[1], s[2]
+        qd[X], qd[Z], qd[PHI0], qd[PHI1] = s[3], s[4], s[5], s[6]
+        return q, qd
+
+    def section(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        return np.array([float(q[:2] @ self.n), q[PHI0], q[PHI1], qd[X], qd[Z], qd[PHI0],
+                         qd[PHI1]])
+
+    def _delta(self, q: np.ndarray, leg: int) -> float:
+        s = self.s0 + q[4 + leg] + q[6 + leg]
+        p = q[:2] + s * np.array([math.sin(q[PHI0 + leg]), -math.cos(q[PHI0 + leg])])
+        return -float(p @ self.n)
+
+    def _foot_vn(self, q: np.ndarray, qd: np.ndarray, leg: int) -> np.ndarray:
+        """Normal velocity (m/s, + out of the ground) of a foot at many samples."""
+        phi, phid = q[:, PHI0 + leg], qd[:, PHI0 + leg]
+        s = self.s0 + q[:, 4 + leg] + q[:, 6 + leg]
+        sd = qd[:, 4 + leg] + qd[:, 6 + leg]
+        vx = qd[:, X] + sd * np.sin(phi) + s * np.cos(phi) * phid
+        vz = qd[:, Z] - sd * np.cos(phi) + s * np.sin(phi) * phid
+        return vx * self.n[0] + vz * self.n[1]
+
+    def step(self, s: np.ndarray) -> StepOutcome:
+        from scipy.optimize import brentq
+
+        from bipedbench.scenarios.driver import run
+
+        s = np.asarray(s, float)
+        nan = np.full(7, np.nan)
+        q0, qd0 = self.state(s)
+        if self._delta(q0, 0) <= 0:
+            return StepOutcome(nan, False, "stance foot not in the ground at the section")
+        dt = self.scenario.dt
+        wall = time.perf_counter()
+        rec = run(self.engine, self.scenario, "shared", initial=(q0, qd0), duration=self.horizon,
+                  stop_on_fall=False, record_dt=dt)
+        wall = time.perf_counter() - wall
+        if rec.status in ("failed", "diverged"):
+            return StepOutcome(nan, False, f"{rec.status}: {rec.reason}", wall_s=wall)
+        fn = rec.grf @ self.n  # (n, 2) normal force per foot
+        t = rec.t
+        off = np.nonzero(fn[1:, 0] <= 0)[0]
+        if not len(off):
+            return StepOutcome(nan, False, "the trailing foot never lifted off", wall_s=wall)
+        n_lo = int(off[0]) + 1
+        on = np.nonzero(fn[n_lo:, 0] > 0)[0]
+        if not len(on):
+            return StepOutcome(nan, False, "no next touchdown within the horizon", wall_s=wall)
+        n_td = n_lo + int(on[0])
+        bounces = int(np.count_nonzero((fn[1:n_td, 1] > 0) & (fn[:n_td - 1, 1] <= 0)))
+        # end of the impact: the landing foot's normal velocity has decayed to 2 % of its
+        # value at touchdown (the trailing foot lifts off much earlier, within a few dt)
+        vn = self._foot_vn(rec.q[:n_td], rec.qd[:n_td], 1)
+        done = np.nonzero(vn[1:] >= -0.02 * abs(vn[0]))[0]
+        n_imp = int(done[0]) + 1 if len(done) else n_lo
+        qa, qb = rec.q[n_td - 1], rec.q[n_td]
+        va, vb = rec.qd[n_td - 1] * dt, rec.qd[n_td] * dt
+
+        def herm(tau: float) -> tuple[np.ndarray, np.ndarray]:
+            t2, t3 = tau * tau, tau * tau * tau
+            q = ((2 * t3 - 3 * t2 + 1) * qa + (t3 - 2 * t2 + tau) * va
+                 + (-2 * t3 + 3 * t2) * qb + (t3 - t2) * vb)
+            qd = ((6 * t2 - 6 * tau) * qa + (3 * t2 - 4 * tau + 1) * va
+                  + (-6 * t2 + 6 * tau) * qb + (3 * t2 - 2 * tau) * vb) / dt
+            return q, qd
+
+        da, db = self._delta(qa, 0), self._delta(qb, 0)
+        if da > 0:  # touched down exactly on a sample
+            tau = 0.0
+        else:
+            tau = brentq(lambda x: self._delta(herm(x)[0], 0), 0.0, 1.0, xtol=1e-14) \
+                if db > 0 else 1.0
+        q1, qd1 = herm(tau)
+        s1 = _swap(self.section(q1, qd1))
+        period = float(t[n_td - 1] + tau * dt)
+        adv = float((q1[:2] - q0[:2]) @ self.t)
+        theta = 0.5 * float(q1[PHI0] - q1[PHI1])
+        ok = bool(np.all(np.isfinite(s1))) and adv > 0.05 and abs(theta) < 1.2
+        return StepOutcome(s1, ok, "" if ok else "no forward step", period, theta, adv,
+                           float(t[n_imp]),
+                           (float(rec.qd[n_imp, PHI0]), float(rec.qd[n_imp, PHI1])), wall,
+                           float(t[n_lo]), bounces)
+
+
+def seed_section(cycle: RigidCycle, scenario: Scenario) -> np.ndarray:
+    """An engine section state from the rigid cycle's pre-impact state: the landing foot on the
+    ground (δ = 0), the stance foot pressed in by its share of the body weight."""
+    spec, ground = scenario.body, scenario.ground
+    alpha, L = ground.slope, spec.foot_offset
+    phi_r, phi_f, w_r, w_f = cycle.pre
+    h = L * math.cos(phi_f - alpha)
+    delta0 = 0.5 * spec.body_weight / scenario.contact.k
+    phi_r = alpha - math.acos(min(1.0, (h + delta0) / L))
+    hipd = -L * np.array([math.cos(phi_r), math.sin(phi_r)]) * w_r
+    return np.array([h, phi_r, phi_f, hipd[0], hipd[1], w_r, w_f])
+
+
+@dataclass
+class EngineCycle:
+    """The periodic passive gait found in one engine."""
+
+    engine: str
+    k: float
+    converged: bool
+    residual: float
+    s: list[float]
+    period: float
+    theta: float
+    post_rates: tuple[float, float]
+    pre_rates: tuple[float, float]
+    impact_duration: float
+    step_length: float
+    multipliers: list[tuple[float, float]]
+    max_multiplier: float
+    iterations: int
+    evaluations: int
+    wall_s: float
+    reason: str = ""
+    history: list[float] = field(default_factory=list)
+
+
+def reduce_section(s: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """The 6 free coordinates of a section state: the landing foot is on the ground (δ = 0)
+    by definition, so (h, φ_stance) follow from the stance foot's penetration δ_stance and
+    φ_landing. u = (δ_stance, φ_landing, ẋ, ż, φ̇_stance, φ̇_landing)."""
+    L, alpha = scenario.body.foot_offset, scenario.ground.slope
+    delta = L * math.cos(s[1] - alpha) - s[0]
+    return np.array([delta, s[2], s[3], s[4], s[5], s[6]])
+
+
+def expand_section(u: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """The section state s (7,) of reduced coordinates u (6,) (inverse of reduce_section)."""
+    L, alpha = scenario.body.foot_offset, scenario.ground.slope
+    h = L * math.cos(u[1] - alpha)
+    phi_st = alpha - math.acos(min(1.0, (h + u[0]) / L))
+    return np.array([h, phi_st, u[1], u[2], u[3], u[4], u[5]])
+
+
+#: finite-difference half-steps of (δ_stance (fraction of itself), angle rad, velocity m/s
+#: or rad/s) per engine kind: the stepped engines' map is rough at the ~1e-3 level (the
+#: explicit friction chatters during the heel strike), the reference's is smooth
+FD_STEPS = {"reference": (0.1, 1e-5, 1e-5), "stepped": (0.25, 3e-3, 1e-2)}
+
+
+def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: float = 1e-9,
+                      settle: int = 6, newton: int = 3, horizon: float = 1.0,
+                      fd: tuple[float, float, float] | None = None,
+                      verbose: bool = False) -> EngineCycle:
+    """The periodic gait in ``engine``: ``settle`` iterations of the (stable) step map, then
+    Newton shooting on the 6 reduced section coordinates with a central-difference
+    Jacobian, kept while it lowers the residual. The Jacobian's eigenvalues at the end are
+    the Floquet multipliers (6; the seventh, across the section, is 0)."""
+    wall0 = time.perf_counter()
+    mp = EngineCompassMap(engine, scenario, horizon)
+    fd = fd or FD_STEPS["reference" if engine == "reference" else "stepped"]
+    evals = 0
+    history: list[float] = []
+
+    def P(u: np.ndarray) -> tuple[np.ndarray | None, StepOutcome]:
+        nonlocal evals
+        evals += 1
+        out = mp.step(expand_section(u, scenario))
+        return (reduce_section(out.s_next, scenario) if out.ok else None), out
+
+    def jac(u: np.ndarray) -> np.ndarray:
+        hs = np.array([fd[0] * u[0], fd[1], fd[2], fd[2], fd[2], fd[2]])
+        J = np.empty((6, 6))
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = hs[j]
+            a, oa = P(u + e)
+            b, ob = P(u - e)
+            if a is None or b is None:
+                raise RuntimeError(f"finite difference failed: {oa.reason or ob.reason}")
+            J[:, j] = (a - b) / (2 * hs[j])
+        return J
+
+    u = reduce_section(np.asarray(s0, float), scenario)
+    reason, it = "", 0
+    best = (math.inf, u, None)
+    try:
+        for it in range(1, settle + newton + 1):
+            un, out = P(u)
+            if un is None:
+                reason = out.reason
+                break
+            err = float(np.max(np.abs(un - u)))
+            history.append(err)
+            if verbose:
+                print(f"  [{engine} k={scenario.contact.k:.0e}] it {it} |R|={err:.3e} "
+                      f"T={out.period:.6f} theta={out.theta:.6f}", flush=True)
+            if err < best[0]:
+                best = (err, u, out)
+            elif it > settle:
+                break  # Newton stopped helping: the map's roughness is reached
+            if err < tol:
+                break
+            if it < settle:
+                u = un
+                continue
+            J = jac(u)
+            u = u - np.linalg.solve(J - np.eye(6), un - u)
+    except (RuntimeError, np.linalg.LinAlgError) as e:
+        reason = str(e)
+    err, u, out = best
+    mult: list[tuple[float, float]] = []
+    maxm = math.nan
+    if out is not None:
+        try:
+            ev = np.linalg.eigvals(jac(u))
+            ev = ev[np.argsort(-np.abs(ev))]
+            mult = [(float(v.real), float(v.imag)) for v in ev]
+            maxm = float(np.max(np.abs(ev)))
+        except (RuntimeError, np.linalg.LinAlgError) as e:
+            reason = str(e)
+    s = expand_section(u, scenario)
+    ok = out is not None
+    nan = math.nan
+    return EngineCycle(
+        engine=engine, k=scenario.contact.k, converged=bool(ok and err < 5e-3), residual=err,
+        s=[float(v) for v in s], period=out.period if ok else nan,
+        theta=out.theta if ok else nan, post_rates=out.post_rates if ok else (nan, nan),
+        pre_rates=(float(s[5]), float(s[6])),
+        impact_duration=out.impact_duration if ok else nan,
+        step_length=out.advance if ok else nan, multipliers=mult, max_multiplier=maxm,
+        iterations=it, evaluations=evals, wall_s=time.perf_counter() - wall0, reason=reason,
+        history=history)
+
+
+# =============================================================================================
+# Running it: every engine, the stiffness sweep, the JSON and the report table
+# =============================================================================================
+ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
+#: N/m, the stiffness sweep (damping scaled with √k so the damping ratio stays the scenario's)
+SWEEP_K = (1e5, 3e5, 1e6, 3e6, 1e7)
+TOLERANCE = 0.01  #: relative, the issue's check on step period and impact angle
+
+
+def scenario_at(k: float, base: Scenario | None = None) -> Scenario:
+    """The compass-gait scenario at stiffness k, damping scaled to keep its damping ratio."""
+    base = base or load_scenario(SCENARIO)
+    c = base.contact.c * math.sqrt(k / base.contact.k)
+    return base.with_overrides({"contact.k": k, "contact.c": c})
+
+
+def _task(engine: str, k: float, multipliers: bool) -> dict[str, Any]:
+    """One engine at one stiffness (runs in a worker process)."""
+    scen = scenario_at(k)
+    rigid = RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle()
+    try:
+        if multipliers:
+            cyc = find_engine_cycle(engine, scen, seed_section(rigid, scen))
+        else:
+            cyc = find_engine_cycle(engine, scen, seed_section(rigid, scen), settle=8, newton=0)
+            cyc.multipliers, cyc.max_multiplier = [], math.nan
+        row = asdict(cyc)
+        row["status"] = "ok" if cyc.converged else "not converged"
+    except Exception as err:  # noqa: BLE001 - an engine fault is a result
+        row = {"engine": engine, "k": k, "converged": False, "status": "failed",
+               "reason": f"{type(err).__name__}: {err}"}
+    row["c"] = scen.contact.c
+    row["kind"] = "cycle" if multipliers else "sweep"
+    return row
+
+
+def _judge(row: dict[str, Any], published: RigidCycle) -> dict[str, Any]:
+    for key, ref in (("period", published.period), ("theta", published.theta)):
+        v = row.get(key)
+        row[f"{key}_rel"] = (v / ref - 1) if isinstance(v, float) and math.isfinite(v) else None
+    rels = [row.get("period_rel"), row.get("theta_rel")]
+    row["pass"] = bool(row.get("converged")) and all(r is not None and abs(r) <= TOLERANCE
+                                                     for r in rels)
+    return row
+
+
+def available_engines(engines=ENGINES) -> list[str]:
+    from bipedbench.engines.registry import get_engine
+
+    out = []
+    for name in engines:
+        try:
+            get_engine(name)
+            out.append(name)
+        except Exception:  # noqa: BLE001 - unavailable engines are skipped (and reported)
+            pass
+    return out
+
+
+def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
+                           sweep_k=SWEEP_K, sweep_engines=None,
+                           workers: int | None = None) -> list[dict[str, Any]]:
+    """The periodic passive gait in every engine at the scenario's stiffness (with
+    multipliers) and the stiffness sweep; writes ``out_dir/compass.json``; returns the rows.
+
+    Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k, multipliers) or
+    "sweep"; period/theta relative to the published model's cycle and the 1 % check."""
+    engines = list(engines)
+    usable = available_engines(engines)
+    base = load_scenario(SCENARIO)
+    published = RigidCompass.published(base.ground.slope).limit_cycle()
+    rigid_spec = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
+    tasks = [(e, base.contact.k, True) for e in usable]
+    for e in (usable if sweep_engines is None else [x for x in sweep_engines if x in usable]):
+        tasks += [(e, k, False) for k in sweep_k if k != base.contact.k]
+    workers = workers or len(os.sched_getaffinity(0))
+    rows: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futs = [pool.submit(_task, *t) for t in tasks]
+        for f in futs:
+            rows.append(_judge(f.result(), published))
+    rows += [{"engine": e, "k": base.contact.k, "kind": "cycle", "status": "unavailable",
+              "converged": False, "pass": False} for e in engines if e not in usable]
+    out = {
+        "scenario": SCENARIO, "published": PUBLISHED, "published_cycle": published.as_dict(),
+        "rigid_spec_cycle": rigid_spec.as_dict(),
+        "contact": asdict(base.contact), "dt": base.dt, "tolerance": TOLERANCE,
+        "rows": rows, "wall_s": time.perf_counter() - t0,
+    }
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "compass.json").write_text(json.dumps(out, indent=1, default=float))
+    return rows
+
+
+def _fmt(v: Any, spec: str = ".4f") -> str:
+    if isinstance(v, (int, float)) and math.isfinite(v):
+        return format(v, spec)
+    return "—"
+
+
+def _pct(v: Any) -> str:
+    return f"{100 * v:+.2f} %" if isinstance(v, (int, float)) and math.isfinite(v) else "—"
+
+
+def _mults(row: dict[str, Any], n: int = 3) -> str:
+    ms = row.get("multipliers") or []
+    return ", ".join(f"{complex(*m):.3f}".strip("()") for m in ms[:n]) or "—"
+
+
+def compass_report_section(results: list[dict[str, Any]] | str | Path | None = None
+                           ) -> dict[str, Any]:
+    """The report table (``{"id", "title", "note", "header", "rows"}``) for
+    ``reports.html.render(extra_sections=[...])``: the published model's cycle and each
+    engine's periodic gait beside it, then the stiffness sweep. ``results`` is the list from
+    :func:`run_compass_validation` or the path of its ``compass.json``."""
+    if results is None or isinstance(results, (str, Path)):
+        path = Path(results or "reports/compass.json")
+        results = json.loads(path.read_text())["rows"]
+    base = load_scenario(SCENARIO)
+    pub = RigidCompass.published(base.ground.slope).limit_cycle()
+    spec_rigid = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
+    header = ["engine", "k (N/m)", "step period (s)", "Δ period", "θ at impact (rad)", "Δ θ",
+              "φ̇ trailing / landing after impact (rad/s)", "impact (ms)",
+              "Floquet multipliers (largest)", "max |λ|", "residual", "1 % check"]
+
+    def rigid_row(name: str, c: RigidCycle) -> list[str]:
+        return [name, "rigid", _fmt(c.period), _pct(c.period / pub.period - 1), _fmt(c.theta),
+                _pct(c.theta / pub.theta - 1), f"{c.post[2]:.3f} / {c.post[3]:.3f}", "0",
+                ", ".join(f"{m:.3f}".strip("()") for m in c.multipliers),
+                _fmt(c.max_multiplier, ".3f"), _fmt(c.residual, ".1e"), "published"]
+
+    rows = [rigid_row("published model (Goswami et al. 1998)", pub),
+            rigid_row("rigid, exactly this spec", spec_rigid)]
+    cyc = [r for r in results if r.get("kind") == "cycle"]
+    sweep = sorted([r for r in results if r.get("kind") in ("cycle", "sweep")],
+                   key=lambda r: (str(r.get("engine")), float(r.get("k") or 0)))
+    for group in (cyc, sweep):
+        for r in group:
+            post = r.get("post_rates") or (math.nan, math.nan)
+            rows.append([
+                r.get("engine", "?") + ("" if r.get("kind") == "cycle" else " (sweep)"),
+                _fmt(r.get("k"), ".0e"), _fmt(r.get("period")), _pct(r.get("period_rel")),
+                _fmt(r.get("theta")), _pct(r.get("theta_rel")),
+                f"{_fmt(post[0], '.3f')} / {_fmt(post[1], '.3f')}",
+                _fmt(1e3 * r["impact_duration"], ".1f") if r.get("impact_duration") else "—",
+                _mults(r), _fmt(r.get("max_multiplier"), ".3f"), _fmt(r.get("residual"), ".1e"),
+                ("pass" if r.get("pass") else "fail") if r.get("status") != "unavailable"
+                else "unavailable",
+            ])
+    note = (f"Passive compass gait, {SLOPE_DEG:g}° downhill, m_H = 10 kg, m = 5 kg, a = b = 0.5 m. "
+            f"Published values: {PUBLISHED['values_note']}. Source: {PUBLISHED['source']}. "
+            "Engines: shared contact law (stiff, restitution ≈ 0, a foot may touch down only "
+            "ahead of the other: the scuffing treatment), dt = 1e-4 s; periodic gait by "
+            "shooting on the touchdown section; θ = half inter-leg angle at touchdown; rates "
+            "after impact taken when the landing foot has stopped; Δ relative to the published "
+            "model; check: |Δ| ≤ 1 % for period and θ. Sweep rows: the same gait at other "
+            "stiffnesses (damping ∝ √k), fixed-point iteration only (no multipliers).")
+    return {"id": "compass-gait", "title": "Validation: the passive compass gait (published)",
+            "note": note, "header": header, "rows": rows}
