@@ -123,6 +123,20 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from bipedbench.engines.registry import get_entry
+    from bipedbench.sweeps import run_sweep
+
+    get_entry(args.engine)
+    result = run_sweep(args.name, args.engine, args.points, args.workers, Path(args.out))
+    for row in result["rows"]:
+        print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                        for k, v in row.items()))
+    print(f"wrote {Path(args.out) / 'sweeps' / (args.name + '.json')} "
+          "(the next `bipedbench compare --out` on that folder plots it)")
+    return 0
+
+
 def cmd_check_engine(args: argparse.Namespace) -> int:
     from bipedbench.conformance import check_engine
 
@@ -220,6 +234,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="workers of the parallel sweep (compared with 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("sweep", help="the paper's step-length (Fig. 4) or slope (Fig. 7) sweep")
+    p.add_argument("name", choices=("step-length", "slope"))
+    p.add_argument("--engine", default="reference")
+    p.add_argument("--points", type=int, default=9)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", default="reports")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")
     p.add_argument("engine", help="registered name or package.module:Class")

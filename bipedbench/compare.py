@@ -23,6 +23,7 @@ from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
 from bipedbench.scenarios.scenario import Scenario, load_scenario, resolve_scenario
 from bipedbench.spec import spec_hash
+from bipedbench.sweeps import stored_sweeps
 from bipedbench.trial import atomic_write, run_trial, save_trial, trajectory_digest
 
 DETERMINISM_S = 0.5  #: s, length of the two runs that measure each engine's determinism
@@ -163,7 +164,8 @@ def compare(
                   {True: "yes", False: "NO", None: "not measured"}[d["identical"]], d["detail"]]
                  for d in determinism],
     }
-    report = write_report(out, rows, payloads, settings, extra_sections=[det_section])
+    report = write_report(out, rows, payloads, settings, extra_sections=[det_section],
+                          sweeps=stored_sweeps(out))
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
     with pd.option_context("display.width", 220, "display.max_columns", 30):
         print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))

@@ -1,0 +1,142 @@
+"""The paper's two sweeps, run in parallel trials.
+
+* ``step-length`` (Fig. 4): the step length θ (half the inter-leg angle at touchdown) is set
+  by the clock: the swing foot lands when the kick-and-sink program makes it longest, T_step/3
+  after mid-stance, and the step length is about v·T_step. So the tuned level gait is run
+  from mid-stance with T_step, v0 and v_sw all scaled by 0.8× … 1.3×, which spans
+  θ ≈ 0.18–0.39 rad, and each first touchdown is classified by the
+  swing leg's angular velocity at that instant relative to its largest forward value in the
+  swing: still swinging forward (ratio > 0.25) = **scuffing** (it touched down before the
+  swing's end), already swinging back (ratio < −0.05) = **flip-back**, otherwise **normal**
+  (touchdown at the swing's end). (The basic motion cannot drive this sweep: it finds a
+  symmetric landing only near θ = 0.32 rad.)
+* ``slope`` (Fig. 7): α from −0.2 to 0.2 rad at θ = 0.27 rad with the knee program on: the
+  basic motion's nominal A and T_step against α (the paper computed Fig. 7 from the basic
+  movement), beside the tuned values of the stored gaits.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bipedbench.parallel import run_tasks
+from bipedbench.reports.metrics import CONTACT_THRESHOLD_BW, normal_grf
+from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.scenario import Initial, load_scenario, with_tuned_gait
+from bipedbench.spec import BipedSpec
+from bipedbench.state import PHI1
+
+SCUFF_RATIO = 0.25
+FLIP_RATIO = -0.05
+SWEEPS = ("step-length", "slope")
+
+
+def classify_touchdown(rate_ratio: float | None) -> str:
+    """scuffing / normal / flip-back from φ̇_swing at touchdown over its largest forward value."""
+    if rate_ratio is None or not math.isfinite(rate_ratio):
+        return "no touchdown"
+    if rate_ratio > SCUFF_RATIO:
+        return "scuffing"
+    if rate_ratio < FLIP_RATIO:
+        return "flip-back"
+    return "normal"
+
+
+def _step_length_point(engine: str, scale: float) -> dict[str, Any]:
+    """One step of the tuned level gait with its clock period scaled by ``scale``."""
+    base = with_tuned_gait(load_scenario("level"), "reference", "shared")
+    g = base.gait
+    gait = replace(g, T_step=g.T_step * scale, v0=g.v0 * scale, v_sw=g.v_sw * scale)
+    scen = replace(base, name=f"x{scale:.3f}", gait=gait, duration=1.5 * gait.T_step,
+                   initial=Initial(),
+                   gait_source=f"{base.gait_source}, T_step, v0, v_sw x{scale:.3f}")
+    rec = run(engine, scen, "shared", stop_on_fall=False, record_dt=1e-4)
+    fn = normal_grf(rec)[:, 1]
+    on = np.flatnonzero(fn > CONTACT_THRESHOLD_BW * scen.body.body_weight)
+    row: dict[str, Any] = {"engine": engine, "T_step": gait.T_step, "T_scale": scale}
+    rate = rec.qd[:, PHI1]
+    ratio = None
+    if len(on):
+        i = int(on[0])
+        peak = float(np.max(rate[: i + 1]))
+        ratio = float(rate[i] / peak) if peak > 0 else None
+        row.update(theta=float(abs(rec.q[i, PHI1] - rec.q[i, PHI1 - 1]) / 2),
+                   touchdown_phase=float(rec.t[i] / gait.T_step), rate_ratio=ratio)
+    else:
+        row.update(theta=None, touchdown_phase=None, rate_ratio=None)
+    row["pattern"] = row["label"] = classify_touchdown(ratio)
+    return row
+
+
+def _slope_point(engine: str, alpha: float, theta: float = 0.27) -> dict[str, Any]:
+    from bipedbench.tuning.basic_motion import nominal_gait
+
+    spec = BipedSpec()
+    try:
+        nominal = nominal_gait(spec, theta, alpha)
+        a_nom, t_nom = nominal["A"], nominal["T_step"]
+    except RuntimeError as err:
+        a_nom = t_nom = None
+        note = str(err)
+    else:
+        note = ""
+    return {"engine": "basic motion", "slope": alpha, "theta": theta, "A": a_nom,
+            "T_step": t_nom, "label": note}
+
+
+def _tuned_slope_points() -> list[dict[str, Any]]:
+    """A and T_step of the stored tuned gaits, by slope (the reference's)."""
+    from bipedbench.tuning.tune import gaits_dir, load_gait
+
+    rows = []
+    for path in sorted(gaits_dir().glob("*-reference-shared.toml")):
+        scen, orbit = load_gait(path)
+        rows.append({"engine": "tuned (reference)", "slope": scen.ground.slope,
+                     "theta": scen.gait.theta, "A": scen.gait.A, "T_step": scen.gait.T_step,
+                     "label": path.name})
+    return sorted(rows, key=lambda r: r["slope"])
+
+
+def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: int | None = None,
+              out: Path | None = None) -> dict[str, Any]:
+    """Run one sweep; returns (and writes to ``out/sweeps/NAME.json``) its plot-ready table."""
+    if name == "step-length":
+        xs = np.linspace(0.8, 1.3, points)
+        tasks = [(engine, float(x)) for x in xs]
+        fn, x_name, ys = _step_length_point, "theta", ["rate_ratio", "touchdown_phase", "T_step"]
+    elif name == "slope":
+        xs = np.linspace(-0.2, 0.2, points)
+        tasks = [(engine, float(x)) for x in xs]
+        fn, x_name, ys = _slope_point, "slope", ["A", "T_step"]
+    else:
+        from bipedbench.errors import SpecError
+
+        raise SpecError("sweep", name, f"must be one of {', '.join(SWEEPS)}")
+    rows: list[dict[str, Any]] = [{} for _ in tasks]
+    for index, status, value in run_tasks(fn, tasks, workers, timeout=900.0):
+        rows[index] = value if status == "ok" else {
+            "engine": engine, x_name: tasks[index][1], "label": f"{status}: {value}"}
+    if name == "slope":
+        rows += _tuned_slope_points()
+    result = {"name": name, "x": x_name, "y": ys, "rows": rows}
+    if out is not None:
+        from bipedbench.trial import atomic_write
+
+        path = Path(out) / "sweeps" / f"{name}.json"
+        atomic_write(path, lambda p: p.write_text(json.dumps(result, indent=1, default=str)))
+    return result
+
+
+def stored_sweeps(out: Path) -> dict[str, Any]:
+    """The sweeps written under ``out/sweeps`` by earlier ``bipedbench sweep`` runs."""
+    found = {}
+    for path in sorted((Path(out) / "sweeps").glob("*.json")):
+        data = json.loads(path.read_text())
+        found[data["name"]] = data
+    return found
