@@ -137,6 +137,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_validate(args: argparse.Namespace) -> int:
+    from bipedbench.validation.compass import ENGINES, compass_report_section, run_compass_validation
+
+    engines = args.engines.split(",") if args.engines else ENGINES
+    rows = run_compass_validation(engines, Path(args.out), workers=args.workers)
+    section = compass_report_section(rows)
+    print(section["title"])
+    print(" | ".join(section["header"]))
+    for r in section["rows"]:
+        print(" | ".join(str(v) for v in r))
+    print(f"wrote {Path(args.out) / 'compass.json'} (the next `bipedbench compare --out` on that "
+          "folder shows it)")
+    failed = [r for r in rows if r.get("kind") == "cycle" and r.get("status") != "unavailable"
+              and not r.get("pass")]
+    return 0 if not failed else 1
+
+
 def cmd_check_engine(args: argparse.Namespace) -> int:
     from bipedbench.conformance import check_engine
 
@@ -242,6 +259,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--out", default="reports")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("validate", help="reproduce a published result: the passive compass gait")
+    p.add_argument("name", choices=("compass",))
+    p.add_argument("--engines", default=None, help="comma-separated (default: all)")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--out", default="reports")
+    p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")
     p.add_argument("engine", help="registered name or package.module:Class")

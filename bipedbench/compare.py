@@ -164,7 +164,12 @@ def compare(
                   {True: "yes", False: "NO", None: "not measured"}[d["identical"]], d["detail"]]
                  for d in determinism],
     }
-    report = write_report(out, rows, payloads, settings, extra_sections=[det_section],
+    sections = [det_section]
+    if (out / "compass.json").exists():  # written by `bipedbench validate compass`
+        from bipedbench.validation.compass import compass_report_section
+
+        sections.append(compass_report_section(out / "compass.json"))
+    report = write_report(out, rows, payloads, settings, extra_sections=sections,
                           sweeps=stored_sweeps(out))
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
     with pd.option_context("display.width", 220, "display.max_columns", 30):

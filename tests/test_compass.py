@@ -1,0 +1,142 @@
+"""The passive compass gait (issue 9): the published rigid model and the engines' periodic gait."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bipedbench.scenarios.scenario import load_scenario
+from bipedbench.validation.compass import (
+    ALPHA,
+    TOLERANCE,
+    EngineCompassMap,
+    RigidCompass,
+    compass_report_section,
+    expand_section,
+    find_engine_cycle,
+    reduce_section,
+    scenario_at,
+    seed_section,
+)
+
+
+@pytest.fixture(scope="module")
+def published():
+    return RigidCompass.published().limit_cycle()
+
+
+@pytest.fixture(scope="module")
+def scen():
+    return load_scenario("compass-gait")
+
+
+def test_scenario_is_the_published_walker(scen):
+    b = scen.body
+    assert (b.torso_mass, b.leg_mass, b.leg_length, b.leg_com, b.foot_offset) == (10, 5, 1, 0.5, 1)
+    assert scen.ground.slope == pytest.approx(-math.radians(3))
+    assert scen.contact.touchdown == "ahead"
+    assert scen.gait.A == 0 and not scen.gait.knee
+    assert scen.dt == 1e-4
+
+
+def test_rigid_limit_cycle(published):
+    c = published
+    assert c.residual < 1e-10
+    # the 3° gait is stable and period one
+    assert c.max_multiplier < 1
+    assert c.period == pytest.approx(0.7343, abs=2e-3)
+    assert c.theta == pytest.approx(0.2710, abs=2e-3)
+    # both feet on the ground line at impact: φ_rear + φ_front = 2α
+    assert c.pre[0] + c.pre[1] == pytest.approx(2 * ALPHA, abs=1e-9)
+
+
+def test_impact_conserves_angular_momentum(published):
+    m = RigidCompass.published()
+    y = published.pre
+    qd_minus, qd_plus = m.impact(y)
+    q, _ = m.full_velocity(y)
+    L = m.L
+    landing = q[:2] + L * np.array([math.sin(q[3]), -math.cos(q[3])])
+    hip = q[:2]
+    h_before = m.angular_momentum(q, qd_minus, landing)
+    h_after = m.angular_momentum(q, qd_plus, landing)
+    assert h_after == pytest.approx(h_before, rel=1e-12)
+    # the trailing leg's about the hip (no impulse acts on it but at the hip)
+    assert m.angular_momentum(q, qd_plus, hip, leg=0) == pytest.approx(
+        m.angular_momentum(q, qd_minus, hip, leg=0), rel=1e-12)
+    # perfectly inelastic: the landing foot stops, energy is lost, the trailing foot lifts off
+    J = m._foot_jac((q[2], q[3]), 1)
+    assert np.allclose(J @ qd_plus, 0, atol=1e-12)
+    M = m._full_mass((q[2], q[3]))
+    assert qd_plus @ M @ qd_plus < qd_minus @ M @ qd_minus
+    n = np.array([-math.sin(ALPHA), math.cos(ALPHA)])
+    assert (m._foot_jac((q[2], q[3]), 0) @ qd_plus) @ n > 0
+
+
+def test_swing_conserves_energy(published):
+    m = RigidCompass.published()
+    ps = float(published.x[0])
+    y0 = np.array([ps, 2 * ALPHA - ps, published.x[1], published.x[2]])
+    T, y1 = m.swing(y0)
+    assert T == pytest.approx(published.period, rel=1e-9)
+    assert m.energy(y1) == pytest.approx(m.energy(y0), rel=1e-9)
+
+
+def test_spec_rigid_model_is_the_published_one_within_negligible_terms(scen, published):
+    c = RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle(published.x)
+    assert c.period == pytest.approx(published.period, rel=1e-3)
+    assert c.theta == pytest.approx(published.theta, rel=1e-3)
+
+
+def test_reduced_section_round_trip(scen, published):
+    s = seed_section(published, scen)
+    assert np.allclose(expand_section(reduce_section(s, scen), scen), s, atol=1e-12)
+    q, _ = EngineCompassMap("reference", scen).state(s)
+    mp = EngineCompassMap("reference", scen)
+    assert abs(mp._delta(q, 1)) < 1e-12 and mp._delta(q, 0) > 0
+
+
+def test_reference_finds_the_passive_gait(scen, published):
+    """Shooting in the reference (settling iterations only, to stay fast): its period and
+    impact angle agree with the published model within 1 % and the map contracts."""
+    cyc = find_engine_cycle("reference", scen, seed_section(published, scen), settle=3,
+                            newton=0)
+    assert cyc.history[-1] < cyc.history[0]
+    assert cyc.residual < 0.03
+    assert cyc.period == pytest.approx(published.period, rel=TOLERANCE)
+    assert cyc.theta == pytest.approx(published.theta, rel=TOLERANCE)
+    # a step the length of the published one, the landing foot stopping within ~5 ms
+    assert cyc.step_length == pytest.approx(published.step_length, rel=0.02)
+    assert 0 < cyc.impact_duration < 0.01
+
+
+def test_report_section_shape():
+    rows = [{"engine": "mujoco", "k": 1e6, "kind": "cycle", "period": 0.74, "theta": 0.27,
+             "period_rel": 0.004, "theta_rel": -0.003, "post_rates": (-0.4, -1.0),
+             "impact_duration": 0.004, "multipliers": [(0.1, 0.2)], "max_multiplier": 0.22,
+             "residual": 1e-4, "converged": True, "pass": True, "status": "ok"}]
+    sec = compass_report_section(rows)
+    assert set(sec) == {"id", "title", "note", "header", "rows"}
+    assert all(len(r) == len(sec["header"]) for r in sec["rows"])
+    assert "Goswami" in sec["note"]
+
+
+ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ENGINES)
+def test_every_engine_finds_the_passive_gait(engine, published):
+    """The issue's check: at the scenario's (stiffest stable) contact at dt = 1e-4 every
+    engine finds the periodic passive gait, period and impact angle within 1 %."""
+    from bipedbench.validation.compass import available_engines
+
+    if engine not in available_engines((engine,)):
+        pytest.skip(f"{engine} not installed")
+    scen = scenario_at(load_scenario("compass-gait").contact.k)
+    cyc = find_engine_cycle(engine, scen, seed_section(published, scen))
+    assert cyc.converged, cyc.reason
+    assert cyc.period == pytest.approx(published.period, rel=TOLERANCE)
+    assert cyc.theta == pytest.approx(published.theta, rel=TOLERANCE)
