@@ -203,3 +203,49 @@ def test_agrees_with_reference_solver():
     d = np.abs(ref.q[:n] - pm.q[:n])
     assert d[:, :2].max() < 1e-4  # m (measured 3.8e-5)
     assert d[:, 2:4].max() < 4e-4  # rad (measured 1.8e-4)
+
+
+# --- the compass-gait spec: needle-like leg halves (I = 2.5e-5 kg m² at 0.5 m), a 1 g foot ---
+def test_solver_iterations_follow_the_leg_halves_conditioning():
+    from bipedbench.engines.pymunk import ITERATIONS, solver_iterations
+
+    assert solver_iterations(SPEC, ITERATIONS) == ITERATIONS  # the paper's biped: unchanged
+    assert solver_iterations(load_scenario("compass-gait").body, ITERATIONS) >= 900
+
+
+def test_compass_spec_stands_still():
+    """Regression: with 20 Gauss–Seidel iterations this double stance (legs vertical on the
+    3° slope) blew up within 1 ms ("fell: leg 1 at 1.500 rad" after 9 steps). Now it follows
+    the reference's slow tip-over (legs at 2e-4 rad after 0.2 s) to 1e-6."""
+    scen = load_scenario("compass-gait")
+    rec = run("pymunk", scen, "shared", duration=0.2, record_dt=1e-3)
+    ref = run("reference", scen, "shared", duration=0.2, record_dt=1e-3)
+    assert rec.status == "walking", rec.reason
+    assert np.all(np.isfinite(rec.q))
+    assert np.max(np.abs(rec.q[:, 2:4])) < 5e-4
+    assert np.max(np.abs(rec.q[:, :4] - ref.q[:, :4])) < 1e-6
+
+
+def test_compass_step_matches_reference():
+    """One passive compass step from the published cycle's touchdown: pymunk vs the
+    engine-free reference (MuJoCo differs from it by 2e-3 s and 0.06 rad/s here)."""
+    from bipedbench.validation.compass import EngineCompassMap, RigidCompass, seed_section
+
+    scen = load_scenario("compass-gait")
+    s = seed_section(RigidCompass.published().limit_cycle(), scen)
+    ref = EngineCompassMap("reference", scen).step(s)
+    out = EngineCompassMap("pymunk", scen).step(s)
+    assert ref.ok and out.ok, out.reason
+    assert out.period == pytest.approx(ref.period, abs=3e-3)
+    assert out.theta == pytest.approx(ref.theta, abs=2e-3)
+    d = np.abs(out.s_next - ref.s_next)
+    assert np.max(d[:3]) < 2e-3  # h, angles
+    assert np.max(d[3:]) < 0.1  # rates
+
+
+def test_close_empties_the_space():
+    eng = PymunkEngine(_setup())
+    eng.step(np.zeros(4), np.zeros(4), np.zeros((2, 2)))
+    space = eng.space
+    eng.close()
+    assert not space.bodies and not space.constraints

@@ -43,7 +43,8 @@ evaluation, the same as MuJoCo, PyBullet and DART in the same check. (So a recor
 shared-mode GRF sample is the law at the foot one dt after the sample's state.)
 
 Settings for SI at dt ~ 1e-4 instead of pymunk's 60 Hz game defaults: solver
-``iterations`` = :data:`ITERATIONS` (:data:`NATIVE_ITERATIONS` with native contact),
+``iterations`` = :data:`ITERATIONS` (:data:`NATIVE_ITERATIONS` with native contact; more for
+needle-like leg halves, :func:`solver_iterations`),
 ``damping`` = 1 (none), sleeping off (``sleep_time_threshold`` = ∞),
 ``SolverMode.BASELINE`` (the reproducible scalar solver), ``collision_slop`` =
 :data:`COLLISION_SLOP`, ``collision_bias`` from :data:`PENETRATION_TAU`. Forces set on a
@@ -94,6 +95,8 @@ from bipedbench.state import NQ
 #: the joint tree converges far below what matters here (the slides track to ~4e-8 m;
 #: 100 iterations change a 1 s walk by < 1e-7 m)
 ITERATIONS = 20
+#: m r²/I of a leg half per extra solver iteration (see :func:`solver_iterations`)
+RATIO_PER_ITERATION = 25.0
 #: iterations with native contact: a rigid touchdown's large impulse has to travel through
 #: the whole chain within the step; 20 leave the slides up to 2.8e-5 m off at impacts, 100
 #: keep them within 7.2e-6 m
@@ -128,6 +131,25 @@ _SHANK = (2, 5)
 _FOOT = (3, 6)
 _NB = 7
 _NF = _NB * _STRIDE
+
+
+def solver_iterations(spec, base: int) -> int:
+    """Gauss–Seidel iterations for this spec: ``base``, more for needle-like leg halves.
+
+    A leg half is a rigid body whose own inertia I can be tiny next to m r², r its COM's
+    lever to the hip or the foot (compass-gait: I = 2.5e-5 kg m², m r² = 0.62 kg m²,
+    ratio 2.5e4; the paper's biped: ratio 3). An impulse across the leg at the hip pivot
+    or the foot then mostly spins the half, and the whole leg's rotation has to be
+    assembled over many sweeps, roughly ∝ the ratio: at 20 iterations the compass spec
+    diverged within 1 ms of stance (a leg at 1.5 rad after 9 steps), 100 diverged later,
+    300 ran with the step map still 3e-4 rad/s off the converged one (and noisy enough
+    that the cycle search barely converged), 1000, 3000 and 10000 gave the same step
+    to 1e-5. So ``ceil(ratio / RATIO_PER_ITERATION)`` (988 for the compass), never below
+    ``base``.
+    """
+    (_, m1, c1, i1), (_, m2, c2, i2), (_, _, s0, _) = spec.segments()
+    ratio = max(m1 * c1 * c1 / i1, m2 * (s0 - c2) ** 2 / i2)
+    return max(int(base), math.ceil(ratio / RATIO_PER_ITERATION))
 
 
 class PymunkEngine:
@@ -202,13 +224,26 @@ class PymunkEngine:
         self.set_state(q, np.zeros(NQ))
 
     # ------------------------------------------------------------------ model
+    def _teardown(self) -> None:
+        """Empty the current space (shapes, constraints, bodies) before it is dropped.
+
+        Left to pymunk's finalizer, freeing a used space while its bodies are still
+        referenced elsewhere aborted the process ("Cannot remove a body that was not added
+        to the space", Munk2D cpSpace.c) in some runs; emptied explicitly it never did.
+        """
+        space = getattr(self, "space", None)
+        if space is not None:
+            space.remove(*space.shapes, *space.constraints, *space.bodies)
+
     def _build(self) -> None:
         """A fresh space with the biped (body positions are set by :meth:`set_state`)."""
+        self._teardown()
         setup = self.setup
         space = pymunk.Space()
         space.gravity = (0.0, -self.g)
         space.damping = 1.0
-        space.iterations = NATIVE_ITERATIONS if self.native else ITERATIONS
+        space.iterations = solver_iterations(
+            setup.spec, NATIVE_ITERATIONS if self.native else ITERATIONS)
         space.sleep_time_threshold = _INF
         space.solver_mode = pymunk.SolverMode.BASELINE
         space.collision_slop = COLLISION_SLOP
@@ -578,6 +613,7 @@ class PymunkEngine:
         return np.array(out)
 
     def close(self) -> None:
+        self._teardown()
         self.space = None  # type: ignore[assignment]
         self._sp = None
         self.bodies = []
