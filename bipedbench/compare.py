@@ -111,12 +111,14 @@ def compare(
     skipped = {n: i["reason"] for n, i in infos.items() if not i["available"]}
     runnable = [n for n in names if n not in skipped]
     scen_names = [s for s in scenarios.split(",") if s]
-    for s in scen_names:
-        load_scenario(s, overrides)  # validate every input before anything runs
     modes = [c for c in contacts.split(",") if c]
     # the reference has the shared law only: it is the yardstick, not a native-contact engine
     jobs = [(e, s, c) for s in scen_names for e in runnable for c in modes
             if not (e == "reference" and c != "shared")]
+    for s in scen_names:
+        load_scenario(s, overrides)  # validate every input before anything runs
+    for e, s, c in jobs:
+        resolve_scenario(s, overrides, e, c, gait)  # and every gait file it will use
     rows: list[dict[str, Any]] = []
     payloads: dict[str, dict[str, Any]] = {}
     workers = workers or default_workers()
