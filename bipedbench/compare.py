@@ -17,7 +17,9 @@ import pandas as pd
 from tqdm import tqdm
 
 import bipedbench
+from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.engines.registry import describe, entries, get_engine
+from bipedbench.errors import SpecError
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
@@ -112,6 +114,9 @@ def compare(
     runnable = [n for n in names if n not in skipped]
     scen_names = [s for s in scenarios.split(",") if s]
     modes = [c for c in contacts.split(",") if c]
+    for c in modes:
+        if c not in CONTACT_MODES:
+            raise SpecError("--contact", c, f"must be among {', '.join(CONTACT_MODES)}")
     # the reference has the shared law only: it is the yardstick, not a native-contact engine
     jobs = [(e, s, c) for s in scen_names for e in runnable for c in modes
             if not (e == "reference" and c != "shared")]
