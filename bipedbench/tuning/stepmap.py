@@ -91,12 +91,40 @@ class StepMap:
         else:
             self.dt = self.T / max(1, round(self.T / base_dt))
         self.program = JointProgram(g, scenario.body, scenario.ground)
+        #: engine's slide (knee0, knee1, ankle0, ankle1) position/velocity minus the program
+        #: at the section, in the continuous run (see :meth:`calibrate_slides`); zero by default
+        self.slide_q_offset = np.zeros(4)
+        self.slide_qd_offset = np.zeros(4)
+
+    def calibrate_slides(self, s: np.ndarray) -> StepMap:
+        """Start each step with the slides where the engine has them at the section.
+
+        A fixed-step engine tracks the slide program with a small lag (its end-of-step slide
+        velocity is a difference quotient, ~ program acceleration · dt / 2 off the program's),
+        so in a continuous walk step n ≥ 2 starts from slides slightly off the program, while
+        :meth:`state` puts them on it: the map and the walk then differ by that lag (1e-4 m/s
+        with the knee program on). This measures the lag after one step from s (it does not
+        depend on the walker's state) and makes :meth:`state` include it.
+        """
+        from bipedbench.scenarios.driver import run
+
+        q0, qd0 = self.state(s)
+        rec = run(self.engine, self.scenario, self.contact, dt=self.dt,
+                  duration=self.T + self.dt, initial=(q0, qd0), stop_on_fall=False,
+                  record_dt=self.T)
+        jp, jv, _ = self.program(rec.t[-1])
+        rel = [1, 0, 3, 2]
+        self.slide_q_offset = (rec.q[-1, KNEE0:] - jp)[rel]
+        self.slide_qd_offset = (rec.qd[-1, KNEE0:] - jv)[rel]
+        return self
 
     def with_gait(self, **changes: float) -> StepMap:
         """The same map for a gait with some fields changed (e.g. psi, T_step)."""
         scen = replace(self.scenario, gait=replace(self.scenario.gait, **changes))
         base_dt = self.scenario.dt
-        return StepMap(self.engine, scen, self.contact, base_dt, self.n_per_step, self.rtol)
+        mp = StepMap(self.engine, scen, self.contact, base_dt, self.n_per_step, self.rtol)
+        mp.slide_q_offset, mp.slide_qd_offset = self.slide_q_offset, self.slide_qd_offset
+        return mp
 
     # --- section <-> full state ----------------------------------------------------------
     def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,6 +135,8 @@ class StepMap:
         q, qd = np.zeros(NQ), np.zeros(NQ)
         q[KNEE0:KNEE0 + 2], qd[KNEE0:KNEE0 + 2] = jp[:2], jv[:2]
         q[ANKLE0:ANKLE0 + 2], qd[ANKLE0:ANKLE0 + 2] = jp[2:], jv[2:]
+        q[KNEE0:] += self.slide_q_offset
+        qd[KNEE0:] += self.slide_qd_offset
         d0 = spec.foot_offset + jp[0] + jp[2]
         alpha = ground.slope
         along = -d0 * math.sin(s[1] - alpha)
@@ -206,8 +236,10 @@ class StepMap:
         return out
 
     def with_gait_obj(self, gait: Gait) -> StepMap:
-        return StepMap(self.engine, replace(self.scenario, gait=gait), self.contact,
-                       self.scenario.dt, self.n_per_step, self.rtol)
+        mp = StepMap(self.engine, replace(self.scenario, gait=gait), self.contact,
+                     self.scenario.dt, self.n_per_step, self.rtol)
+        mp.slide_q_offset, mp.slide_qd_offset = self.slide_q_offset, self.slide_qd_offset
+        return mp
 
     def evaluate(self, S: np.ndarray, gaits: list[Gait] | None = None,
                  workers: int | None = None) -> list[StepResult]:

@@ -71,6 +71,7 @@ class TuneResult:
     path: Path | None = None
     command: str = ""
     log: list[str] = field(default_factory=list)
+    initial: tuple[np.ndarray, np.ndarray] | None = None  #: (q0, qd0) on the orbit at t = 0
 
     @property
     def gait(self) -> Gait:
@@ -140,7 +141,9 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
          free: tuple[str, ...] = ("T_step", "A"), n_candidates: int = 2000, n_seeds: int = 4,
          tol: float = 1e-10, max_steps: int = 30, out: str | Path | None = None,
          restitution_zero: bool = True, rng_seed: int = 0, verbose: bool = True,
-         command: str | None = None, max_iter: int = 20) -> TuneResult:
+         command: str | None = None, max_iter: int = 20,
+         contact_overrides: dict[str, Any] | None = None,
+         engine_free: tuple[str, ...] = ()) -> TuneResult:
     """Search, then refine to a periodic orbit in ``engine``, then write the gait file.
 
     ``scenario``: a Scenario (its ground, knee program, ψ and r are kept). ``seed_gait``
@@ -149,6 +152,11 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     orbit in the reference (step 2), fixed afterwards. ``restitution_zero`` sets the shared
     law's damping to 1e4 N s/m (see the module notes). ``out``: the file to write (default:
     none; pass ``"default"`` for the package's ``<scenario>-<engine>-<contact>.toml``).
+    ``contact_overrides`` (e.g. ``{"v_eps": 0.05}``) changes the shared law's parameters
+    after the seed file's ``[contact]`` is applied (to re-solve an orbit for a new law).
+    ``engine_free`` (e.g. ``("T_step",)``): gait fields left free in step 3 too, at the
+    scenario's number of steps per period (dt = T_step / N follows T_step, so the time grid
+    slides continuously past the touchdown) instead of trying several N with the gait fixed.
     """
     log: list[str] = []
 
@@ -172,7 +180,12 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
                           converged=True, iterations=0, engine=info["engine"])
         scenario = replace(scenario, gait=orbit.gait)
         say(f"seeded from {orbit.engine} orbit (residual {orbit.residual:.1e})")
+        if contact_overrides:
+            scenario = replace(scenario, contact=replace(scenario.contact, **contact_overrides))
+            say(f"contact overrides {contact_overrides}")
     else:
+        if contact_overrides:
+            scenario = replace(scenario, contact=replace(scenario.contact, **contact_overrides))
         base = scenario if seed_gait is None else replace(scenario, gait=seed_gait)
         cands = seed_search(base, n_candidates, seed=rng_seed, free=free, keep=n_seeds)
         say(f"seed search: {n_candidates} candidates, best one-step residuals "
@@ -199,7 +212,18 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     h = 1e-6 if engine == "reference" else 1e-8
     final = None
     n0 = max(1, round(scenario.gait.T_step / scenario.dt))
-    for k in (0, 1, 2, -1, 3, -2, 5, 7) if engine != "reference" else (0,):
+    if engine_free:
+        # slides started where the engine has them in a continuous walk (StepMap notes)
+        mp0 = StepMap(engine, scenario, contact).calibrate_slides(orbit.s)
+        o = solve_orbit(mp0, orbit.s, free=tuple(engine_free), tol=tol, max_iter=max_iter, h=h)
+        scenario = replace(scenario, gait=o.gait)
+        mp = mp0.with_gait_obj(o.gait)  # dt = T_step / round(T_step / scenario.dt)
+        say(f"{engine}: free {tuple(engine_free)}, dt = T_step/{round(mp.T / mp.dt)}: residual "
+            f"{o.residual:.1e}, " + ", ".join(f"{k} {getattr(o.gait, k) - getattr(orbit.gait, k):+.3e}"
+                                              for k in engine_free))
+        final = o
+    for k in ((0, 1, 2, -1, 3, -2, 5, 7) if engine != "reference" else (0,)) \
+            if final is None else ():
         dt_k = scenario.gait.T_step / (n0 + k) if engine != "reference" else None
         mp_k = StepMap(engine, scenario, contact, dt=dt_k)
         o = solve_orbit(mp_k, orbit.s if final is None else final.s, free=(), tol=tol,
@@ -226,7 +250,7 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     cmd = command or (f"bipedbench tune --engine {shlex.quote(engine)} --scenario "
                       f"{shlex.quote(scenario.name)} --contact {contact}")
     res = TuneResult(scen_final, final, engine, contact, mp.dt, steps if fell else None, steps,
-                     pushes, None, cmd, log)
+                     pushes, None, cmd, log, initial=(q0, qd0))
     if out is not None:
         path = gait_path(scenario.name, engine, contact) if str(out) == "default" else Path(out)
         write_gait(res, path)
@@ -257,7 +281,7 @@ def write_gait(res: TuneResult, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     sc, o = res.scenario, res.orbit
     mp = StepMap(res.engine, sc, res.contact)
-    q0, qd0 = mp.state(o.s)
+    q0, qd0 = mp.state(o.s) if res.initial is None else res.initial
     orbit = {
         "engine": res.engine, "contact": res.contact, "dt": res.dt,
         "residual": o.residual, "converged": o.converged,
@@ -322,17 +346,24 @@ __all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gaits_dir", "load_g
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m bipedbench.tuning.tune SCENARIO ENGINE [SEED_GAIT_TOML]`` (the recorded
-    regeneration command until the CLI's ``bipedbench tune`` wraps :func:`tune`)."""
+    """``python -m bipedbench.tuning.tune SCENARIO ENGINE [SEED_GAIT_TOML] [FIELD=VALUE ...]``
+    (the recorded regeneration command until the CLI's ``bipedbench tune`` wraps :func:`tune`).
+    ``FIELD=VALUE`` overrides a shared-law parameter (e.g. ``v_eps=0.05``) after the seed;
+    ``engine_free=T_step`` sets :func:`tune`'s ``engine_free``."""
     import sys
 
     from bipedbench.scenarios.scenario import load_scenario
 
     args = sys.argv[1:] if argv is None else argv
     scen_name, engine = args[0], args[1]
-    seed = args[2] if len(args) > 2 else None
+    rest = [a for a in args[2:] if "=" not in a]
+    over = dict(a.split("=", 1) for a in args[2:] if "=" in a)
+    engine_free = tuple(f for f in over.pop("engine_free", "").split(",") if f)
+    seed = rest[0] if rest else None
     tune(engine, load_scenario(scen_name), seed=seed, out="default",
-         command=f"python -m bipedbench.tuning.tune {' '.join(args)}")
+         command=f"python -m bipedbench.tuning.tune {' '.join(args)}",
+         contact_overrides={k: float(v) for k, v in over.items()} or None,
+         engine_free=engine_free)
 
 
 if __name__ == "__main__":
