@@ -43,6 +43,8 @@ from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.scenarios.driver import RECORD_DT, simulate
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import load_scenario
+from bipedbench.state import Q_NAMES
+from bipedbench.trial import run_trial  # imported here, before workers fork (pandas: ~0.3 s)
 
 DEFAULT_STEPS = 20_000  #: engine steps per timed run (2 s of simulated time at dt = 1e-4)
 DEFAULT_REPS = 3  #: interleaved repetitions; the best of each is kept
@@ -221,9 +223,21 @@ def mujoco_rollout_bench(steps: int = DEFAULT_STEPS, batch: int = 16, reps: int 
     ``batch`` rollouts (different ``gait.v0``) on ``threads`` threads. Also reports how far
     the variant's trajectory is from the adapter's (it is a different model: see
     :func:`_rollout_model_xml`).
+
+    What it showed (README, Performance): the variant follows the adapter to ~1e-7 over a 2 s
+    walk, but one rollout is only ~1.1x faster than a Python ``mj_step`` loop on the same
+    variant, and slower than the adapter's own bare loop: in native mode the Python cost of a
+    step (setting four targets) is ~1 µs of ~6, less than what the variant's four extra DOFs
+    and actuators add to ``mj_step``. Its batch on several threads scales with the cores,
+    which the worker processes of ``compare``/sweeps already give. The simpler variant,
+    ``position`` actuators straight on the slides (no equalities), is not the same physics:
+    the servo's implicit gain enters the discrete integrator's metric and with it the native
+    contact's regulariser (2.4 cm of hip deviation after 2 s at kp = 1e9, slides 2.3e-5 m off).
     """
     import mujoco
     from mujoco import rollout
+
+    from bipedbench.export.mjcf import SLIDES
 
     p = problem("mujoco", "native")
     adapter = p.cls(p.setup)
@@ -233,13 +247,12 @@ def mujoco_rollout_bench(steps: int = DEFAULT_STEPS, batch: int = 16, reps: int 
     targets_pos, targets_vel = p.program.arrays((np.arange(steps) + 1) * dt)
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
-    qadr = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)]
-            for n in ("x", "z", "phi0", "knee0", "ankle0", "phi1", "knee1", "ankle1")]
-    order = np.argsort([0, 1, 2, 4, 6, 3, 5, 7])  # MuJoCo layout -> state order
-    walker_qadr = np.array(qadr)[order]
-    drv_qadr = np.array([model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT,
-                                                             f"drv_{n}")]
-                         for n in ("knee0", "knee1", "ankle0", "ankle1")])
+
+    def qposadr(name: str) -> int:
+        return int(model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)])
+
+    walker_qadr = np.array([qposadr(n) for n in Q_NAMES])  # the MJCF joints are named so
+    drv_qadr = np.array([qposadr(f"drv_{n}") for n in SLIDES])
     foot = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "foot0")
     spec_dim = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -330,8 +343,6 @@ def mujoco_rollout_bench(steps: int = DEFAULT_STEPS, batch: int = 16, reps: int 
 
 def sweep_trial(engine: str, v0: float, duration: float) -> dict[str, Any]:
     """One short level-gait trial with hip speed ``v0`` (a worker task: picklable, top level)."""
-    from bipedbench.trial import run_trial
-
     scen = load_scenario("level", [f"gait.v0={v0!r}"])
     row, _ = run_trial(engine, scen, "shared", duration=duration)
     return {"v0": v0, **row}
@@ -356,20 +367,50 @@ def time_sweep(tasks: list[tuple], workers: int, executor: str = "local",
     return time.perf_counter() - t0, out
 
 
+def burn(seconds: float) -> float:
+    """Pure-Python CPU work of about ``seconds`` on an idle core (the calibration task)."""
+    n = int(seconds * 2.0e7)
+    total = 0
+    for i in range(n):
+        total += i
+    return float(total)
+
+
+def _time_tasks(fn, tasks: list[tuple], workers: int) -> float:
+    from bipedbench.parallel import run_tasks
+
+    t0 = time.perf_counter()
+    for index, status, value in run_tasks(fn, tasks, workers):
+        if status != "ok":
+            raise RuntimeError(f"task {index} {status}: {value}")
+    return time.perf_counter() - t0
+
+
 def bench_sweep(n_trials: int = 16, engine: str = "mujoco", duration: float = 1.0,
                 workers: int = 2, reps: int = 2) -> dict[str, Any]:
-    """The sweep's wall time with 1 and with ``workers`` workers, interleaved, best of ``reps``."""
+    """The sweep's wall time with 1 and with ``workers`` workers, interleaved, best of ``reps``.
+
+    Alongside, the same number of pure-CPU tasks of about the trials' length through the same
+    runner (``calibration_speedup``): what the machine gives two processes at that moment. On
+    an idle 2-core machine it is ~2; when other work holds the cores it drops, and so does the
+    sweep's speed-up (``efficiency`` = speedup / calibration_speedup separates the two).
+    """
     get_engine(engine)  # imported before the workers fork: each task pays no import
     tasks = sweep_tasks(n_trials, engine, duration)
-    best = {1: math.inf, workers: math.inf}
+    per_task = time_sweep(tasks[:2], 1)[0] / 2  # also warms up
+    burns = [(per_task,)] * n_trials
+    best = {k: math.inf for k in ("s1", "sn", "c1", "cn")}
     for _ in range(max(1, reps)):
-        for w in (1, workers):
-            best[w] = min(best[w], time_sweep(tasks, w)[0])
+        best["s1"] = min(best["s1"], time_sweep(tasks, 1)[0])
+        best["sn"] = min(best["sn"], time_sweep(tasks, workers)[0])
+        best["c1"] = min(best["c1"], _time_tasks(burn, burns, 1))
+        best["cn"] = min(best["cn"], _time_tasks(burn, burns, workers))
+    speedup, calib = best["s1"] / best["sn"], best["c1"] / best["cn"]
     return {"engine": engine, "trials": n_trials, "duration_s": duration, "workers": workers,
             "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-            else os.cpu_count(),
-            "wall_1_worker_s": best[1], f"wall_{workers}_workers_s": best[workers],
-            "speedup": best[1] / best[workers]}
+            else os.cpu_count(), "load_average": os.getloadavg()[0],
+            "wall_1_worker_s": best["s1"], f"wall_{workers}_workers_s": best["sn"],
+            "speedup": speedup, "calibration_speedup": calib, "efficiency": speedup / calib}
 
 
 # --- output --------------------------------------------------------------------------------
@@ -440,6 +481,7 @@ def run_bench(engines: str | None = None, contacts: str = "shared,native",
         w = s["workers"]
         print(f"sweep of {s['trials']} {s['engine']} trials ({s['duration_s']:g} s each): "
               f"1 worker {s['wall_1_worker_s']:.2f} s, {w} workers {s[f'wall_{w}_workers_s']:.2f} s, "
-              f"speed-up {s['speedup']:.2f}x on {s['cores']} cores")
+              f"speed-up {s['speedup']:.2f}x on {s['cores']} cores (pure-CPU calibration "
+              f"{s['calibration_speedup']:.2f}x at load {s['load_average']:.1f})")
     print(f"bench wall time: {out['wall_s']:.1f} s")
     return 0

@@ -70,9 +70,19 @@ def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
     return {**row, "cached": False}, payload
 
 
-def _determinism(engine: str, contact: str) -> dict[str, Any]:
-    """Two identical short runs of the level gait, compared bit for bit (measured per report)."""
+def _determinism(engine: str, contact: str, out: str, force: bool) -> dict[str, Any]:
+    """Two identical short runs of the level gait, compared bit for bit (measured, then cached
+    with the trials: the key covers the engine's version)."""
     scen = load_scenario("level").with_overrides({"duration": DETERMINISM_S})
+    path = trial_folder(Path(out), engine, scen, contact).with_suffix(".determinism.json")
+    if path.exists() and not force:
+        return json.loads(path.read_text())
+    result = _measure_determinism(engine, contact, scen)
+    atomic_write(path, lambda p: p.write_text(json.dumps(result)))
+    return result
+
+
+def _measure_determinism(engine: str, contact: str, scen: Scenario) -> dict[str, Any]:
     digests = []
     for _ in range(2):
         row, rec = run_trial(engine, scen, contact)
@@ -140,7 +150,8 @@ def compare(
         payloads[trial_key(row)] = payload
     det_jobs = [(e, c) for e in runnable for c in modes if not (e == "reference" and c != "shared")]
     determinism = []
-    for index, status, value in run_tasks(_determinism, det_jobs, workers, timeout, executor,
+    det_tasks = [(e, c, str(out), force) for e, c in det_jobs]
+    for index, status, value in run_tasks(_determinism, det_tasks, workers, timeout, executor,
                                           scheduler):
         e, c = det_jobs[index]
         determinism.append(value if status == "ok" else

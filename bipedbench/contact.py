@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from bipedbench.spec import ContactParams, Ground
 
 #: states of a foot under the ``ahead`` touchdown rule
@@ -90,6 +92,17 @@ class ContactLaw:
             state = IN_CONTACT
         self._state[i] = state  # type: ignore[index]
         return state
+
+    def drive(self, adapter, targets_pos, targets_vel) -> None:
+        """Step ``adapter`` through its plain contract under this law (both feet per step).
+
+        The engines' bare loops fall back to this for the stateful ``ahead`` touchdown rule.
+        """
+        forces = np.zeros((2, 2))
+        for n in range(len(targets_pos)):
+            pos, vel = adapter.foot_state()
+            self.feet(pos, vel, forces)
+            adapter.step(targets_pos[n], targets_vel[n], forces)
 
     def penetration(self, px: float, pz: float) -> float:
         """m, δ = −p·n (positive inside the ground)."""

@@ -177,6 +177,7 @@ class DartEngine:
         self._slide_bodies = (*shanks, *feet) if self._mode == "native" else None
         self._grf = np.zeros((2, 2))
         self._grf_valid = True
+        self._given: list | None = None  #: shared mode: the foot forces of the last step
         self._foot_names: dict[str, int] = {}
         #: the feet's and the ground's ShapeNode wrappers, held so that dartpy (pybind11) hands
         #: these same objects back from ``CollisionObject.getShapeFrame()``: ``foot_grf`` then
@@ -271,13 +272,14 @@ class DartEngine:
         cmd[4], cmd[5], cmd[6], cmd[7] = (t0 - k0) * inv, (t1 - k1) * inv, (t2 - a0) * inv, \
             (t3 - a1) * inv
         skel.setCommands(cmd)
+        self._given = None
         if foot_forces is not None:
             f0, f1 = self._f3
-            (f0[0], f0[1]), (f1[0], f1[1]) = foot_forces.tolist()
+            self._given = given = foot_forces.tolist()
+            (f0[0], f0[1]), (f1[0], f1[1]) = given
             # world-frame force at the foot body's origin, which is the foot point and its COM
             self._feet[0].setExtForce(f0)
             self._feet[1].setExtForce(f1)
-            self._grf[:] = foot_forces
         self._world.step(False)
         self._q = self._qd = None
         self._grf_valid = foot_forces is not None or self._mode == "off"
@@ -309,11 +311,7 @@ class DartEngine:
             return
         law = ContactLaw(self.setup.contact, self.setup.ground)
         if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            forces = np.zeros((2, 2))
-            for n in range(n_steps):
-                pos, vel = self.foot_state()
-                law.feet(pos, vel, forces)
-                self.step(targets_pos[n], targets_vel[n], forces)
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
             return
         force = law.force
         f0, f1 = self._f3
@@ -338,6 +336,8 @@ class DartEngine:
         self._q = self._qd = None
 
     def foot_grf(self) -> np.ndarray:
+        if self._given is not None:  # shared: the forces given to the last step
+            return np.array(self._given, dtype=float)
         if not self._grf_valid:
             self._grf_valid = True
             names = self._foot_names

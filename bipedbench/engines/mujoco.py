@@ -277,11 +277,7 @@ class MujocoEngine:
 
         law = ContactLaw(self.setup.contact, self.setup.ground)
         if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            forces = np.zeros((2, 2))
-            for n in range(n_steps):
-                pos, vel = self.foot_state()
-                law.feet(pos, vel, forces)
-                self.step(targets_pos[n], targets_vel[n], forces)
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
             return
         force = law.force
         qpos, qvel, xfrc = d.qpos, d.qvel, self._xfrc

@@ -492,12 +492,9 @@ class PymunkEngine:
             return
         law = ContactLaw(self.setup.contact, self.setup.ground) if self.shared else None
         if law is not None and law.gated:  # the stateful touchdown rule: the law's own entry
-            forces = np.zeros((2, 2))
-            for n in range(n_steps):
-                pos, vel = self.foot_state()
-                law.feet(pos, vel, forces)
-                self.step(targets_pos[n], targets_vel[n], forces)
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
             return
+
         def harness_step(n: int) -> None:
             forces = None
             if law is not None:

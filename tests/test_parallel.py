@@ -1,0 +1,100 @@
+"""Parallel trials: the Dask executor, worker sweeps and the trial cache.
+
+The speed-up of a sweep from 1 to 2 workers is a speed target: it is measured side by side
+by ``bipedbench bench --sweep`` (and ``benchmarks/bench_sweep.py``), and asserted only in
+the ``slow`` test below, which CI runs separately (``pytest -m slow``).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bipedbench.bench import bench_sweep, sweep_tasks, time_sweep
+from bipedbench.compare import compare
+
+#: columns that legitimately differ between two runs of the same trial
+VOLATILE = ["wall_s", "rtf", "cached"]
+
+SMALL = {"engines": "reference", "scenarios": "level", "contacts": "shared", "duration": 0.3,
+         "csv": True}
+
+
+def _results(out) -> pd.DataFrame:
+    return pd.read_csv(out / "results.csv")
+
+
+def _stable(frame: pd.DataFrame) -> pd.DataFrame:
+    return frame.drop(columns=[c for c in VOLATILE if c in frame]).reset_index(drop=True)
+
+
+def _trajectory(out) -> pd.DataFrame:
+    (path,) = (out / "trials").glob("*/trajectory.parquet")
+    return pd.read_parquet(path)
+
+
+def test_dask_cluster_runs_the_same_compare(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    local, remote = tmp_path / "local", tmp_path / "dask"
+    assert compare(**SMALL, out=local, workers=1) == 0
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        assert compare(**SMALL, out=remote, executor="dask",
+                       scheduler=cluster.scheduler_address) == 0
+    a, b = _results(local), _results(remote)
+    assert list(a["status"]) == list(b["status"]) == ["walking"]
+    assert not a["cached"].any() and not b["cached"].any()
+    pd.testing.assert_frame_equal(_stable(a), _stable(b))
+    pd.testing.assert_frame_equal(_trajectory(local), _trajectory(remote))  # bit for bit
+
+
+def test_second_compare_is_cached_and_force_recomputes(tmp_path):
+    kw = {**SMALL, "duration": 0.2, "out": tmp_path, "workers": 1}
+    assert compare(**kw) == 0
+    first = _results(tmp_path)
+    assert list(first["cached"]) == [False]
+    assert compare(**kw) == 0
+    second = _results(tmp_path)
+    assert list(second["cached"]) == [True]
+    pd.testing.assert_frame_equal(_stable(first), _stable(second))
+    assert second["wall_s"].tolist() == first["wall_s"].tolist()  # the stored row, not a rerun
+    assert compare(**kw, force=True) == 0
+    third = _results(tmp_path)
+    assert list(third["cached"]) == [False]
+    pd.testing.assert_frame_equal(_stable(first), _stable(third))
+    assert compare(**kw, overrides=["gait.v0=0.45"]) == 0  # another input: another trial
+    assert list(_results(tmp_path)["cached"]) == [False]
+    assert len(list((tmp_path / "trials").iterdir())) == 2
+
+
+def test_sweep_results_do_not_depend_on_the_workers():
+    tasks = sweep_tasks(4, "reference", 0.05)
+    _, one = time_sweep(tasks, 1)
+    _, two = time_sweep(tasks, 2)
+    def stable(rows):
+        return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
+
+    assert stable(one) == stable(two)
+    assert all(r["status"] == "walking" for r in one)
+    assert [r["v0"] for r in one] == pytest.approx(np.linspace(0.4, 0.6, 4).tolist())
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 cores")
+def test_sweep_of_16_trials_is_1_8x_faster_with_2_workers():
+    """A speed target (slow, run separately): 16 short mujoco trials, 1 vs 2 workers.
+
+    Measured side by side with a pure-CPU calibration through the same runner: the sweep
+    must scale as well as the machine lets two processes scale at that moment, and reach
+    1.8x whenever the machine gives two processes ~2x (an idle 2-core machine).
+    """
+    result = bench_sweep(16, "mujoco", 1.0, workers=2, reps=2)
+    print(result)
+    assert result["efficiency"] >= 0.85, result
+    if result["calibration_speedup"] < 1.9:
+        pytest.skip(f"the machine gives two processes only {result['calibration_speedup']:.2f}x "
+                    f"now (load {result['load_average']:.1f}): 1.8x cannot be judged")
+    assert result["speedup"] >= 1.8, result
