@@ -115,8 +115,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
     get_entry(args.engine)
     scen = load_scenario(args.scenario, args.overrides)
     command = "bipedbench " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
+    free = tuple(f for f in (args.engine_free or "").split(",") if f)
     res = tune(args.engine, scen, args.contact, seed=args.seed, out=args.out or "default",
-               n_candidates=args.candidates, rng_seed=args.rng_seed, command=command)
+               n_candidates=args.candidates, rng_seed=args.rng_seed, command=command,
+               engine_free=free)
     orbit = res.orbit
     print(f"wrote {res.path}: residual {orbit.residual:.2e}, largest |multiplier| "
           f"{max(abs(m) for m in orbit.multipliers):.3f}, steps before fall {res.steps_before_fall}")
@@ -210,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a gait TOML to start from (e.g. the reference's); default: a random search")
     p.add_argument("--candidates", type=int, default=2000, help="random starts of the search")
     p.add_argument("--rng-seed", type=int, default=0)
+    p.add_argument("--engine-free", default=None, metavar="FIELDS",
+                   help="gait fields left free in the engine's own solve, e.g. T_step (lets a "
+                        "fixed-step engine's time grid slide past a touchdown)")
     p.add_argument("--out", default=None,
                    help="gait TOML to write (default: the package's data/gaits/ file)")
     p.set_defaults(func=cmd_tune)
