@@ -29,6 +29,21 @@ def foot_distance(q: np.ndarray, leg: int, s0: float) -> float:
     return s0 + q[KNEE0 + leg] + q[ANKLE0 + leg]
 
 
+def feet_flat(
+    x: float, z: float, p0: float, p1: float, s_0: float, s_1: float,
+    xd: float, zd: float, w0: float, w1: float, sd_0: float, sd_1: float,
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """Both feet from plain floats (the adapters' hot path): hip (x, z), leg angles, foot
+    distances s_i = s0 + knee_i + ankle_i and their rates -> (p0x, p0z, p1x, p1z, v0x, v0z,
+    v1x, v1z), m and m/s, world frame."""
+    sa, ca, sb, cb = math.sin(p0), math.cos(p0), math.sin(p1), math.cos(p1)
+    return (
+        x + s_0 * sa, z - s_0 * ca, x + s_1 * sb, z - s_1 * cb,
+        xd + sd_0 * sa + s_0 * ca * w0, zd - sd_0 * ca + s_0 * sa * w0,
+        xd + sd_1 * sb + s_1 * cb * w1, zd - sd_1 * cb + s_1 * sb * w1,
+    )
+
+
 def foot_kinematics(
     q: np.ndarray, qd: np.ndarray, s0: float
 ) -> tuple[np.ndarray, np.ndarray]:

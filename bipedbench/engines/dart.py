@@ -49,7 +49,7 @@ import dartpy
 import numpy as np
 
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
-from bipedbench.state import NQ
+from bipedbench.state import NQ, feet_flat
 
 #: kg m², the moment given to point masses (torso, foot): DART warns on zero moments
 POINT_INERTIA = 1e-6
@@ -251,14 +251,8 @@ class DartEngine:
         x, z, p0, p1, k0, k1, a0, a1 = q.tolist()
         vx, vz, w0, w1, kd0, kd1, ad0, ad1 = qd.tolist()
         s0 = self._s0
-        sa, ca, sb, cb = math.sin(p0), math.cos(p0), math.sin(p1), math.cos(p1)
-        s_a, s_b = s0 + k0 + a0, s0 + k1 + a1
-        sd_a, sd_b = kd0 + ad0, kd1 + ad1
-        return (
-            x + s_a * sa, z - s_a * ca, x + s_b * sb, z - s_b * cb,
-            vx + sd_a * sa + s_a * ca * w0, vz - sd_a * ca + s_a * sa * w0,
-            vx + sd_b * sb + s_b * cb * w1, vz - sd_b * cb + s_b * sb * w1,
-        )
+        return feet_flat(x, z, p0, p1, s0 + k0 + a0, s0 + k1 + a1,
+                         vx, vz, w0, w1, kd0 + ad0, kd1 + ad1)
 
     def step(
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None

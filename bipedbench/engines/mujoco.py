@@ -52,7 +52,7 @@ from bipedbench.export.mjcf import (
     native_contact_params,
     to_mjcf,
 )
-from bipedbench.state import NQ, X, Z
+from bipedbench.state import NQ, X, Z, feet_flat
 
 #: MuJoCo joint names in the order of bipedbench.state.Q_NAMES
 JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
@@ -237,15 +237,8 @@ class MujocoEngine:
             x, z, p0, k0, a0, p1, k1, a1 = d.qpos.tolist()
             xd, zd, pd0, kd0, ad0, pd1, kd1, ad1 = d.qvel.tolist()
         s0 = self._s0
-        s, sd = s0 + k0 + a0, kd0 + ad0
-        sp, cp = math.sin(p0), math.cos(p0)
-        t, td = s0 + k1 + a1, kd1 + ad1
-        sq, cq = math.sin(p1), math.cos(p1)
-        return (
-            x + s * sp, z - s * cp, x + t * sq, z - t * cq,
-            xd + sd * sp + s * cp * pd0, zd - sd * cp + s * sp * pd0,
-            xd + td * sq + t * cq * pd1, zd - td * cq + t * sq * pd1,
-        )
+        return feet_flat(x, z, p0, p1, s0 + k0 + a0, s0 + k1 + a1,
+                         xd, zd, pd0, pd1, kd0 + ad0, kd1 + ad1)
 
     # --- stepping ----------------------------------------------------------------------
     def step(

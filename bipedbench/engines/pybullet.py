@@ -57,6 +57,7 @@ import pybullet as pb
 
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.export.urdf import FOOT_LINKS, JOINT_NAMES, to_urdf
+from bipedbench.state import feet_flat
 
 #: force cap of the position motors (N): large enough never to bind
 MOTOR_FORCE = 1.0e8
@@ -225,15 +226,9 @@ class PybulletEngine:
         # straight from the joint-state tuples
         jx, jz, jp0, jp1, jk0, jk1, ja0, ja1 = self._read()
         x, z, xd, zd = jx[0], jz[0], jx[1], jz[1]
-        s0, sin, cos = self.s0, math.sin, math.cos
-        p0, w0, p1, w1 = jp0[0], jp0[1], jp1[0], jp1[1]
-        s, sd, sp, cp = s0 + jk0[0] + ja0[0], jk0[1] + ja0[1], sin(p0), cos(p0)
-        t, td, sq, cq = s0 + jk1[0] + ja1[0], jk1[1] + ja1[1], sin(p1), cos(p1)
-        return (
-            x + s * sp, z - s * cp, x + t * sq, z - t * cq,
-            xd + sd * sp + s * cp * w0, zd - sd * cp + s * sp * w0,
-            xd + td * sq + t * cq * w1, zd - td * cq + t * sq * w1,
-        )
+        s0 = self.s0
+        return feet_flat(x, z, jp0[0], jp1[0], s0 + jk0[0] + ja0[0], s0 + jk1[0] + ja1[0],
+                         xd, zd, jp0[1], jp1[1], jk0[1] + ja0[1], jk1[1] + ja1[1])
 
     # --- stepping -----------------------------------------------------------------------
     def step(
