@@ -105,7 +105,7 @@ def render(
     template = env.get_template("report.html.j2")
     summary = summary_rows(rows)
     trials = [{"key": trial_key(r), "engine": r.get("engine"), "scenario": r.get("scenario"),
-               "contact": r.get("contact"), "status": r.get("status"),
+               "contact": r.get("contact"), "status": r.get("status"), "slope": r.get("slope"),
                "payload": payloads.get(trial_key(r), {})} for r in rows]
     data = {"trials": trials, "sweeps": sweeps or {}, "bench": bench or [],
             "rtf": [{"key": trial_key(r), "rtf": r.get("rtf")} for r in rows if r.get("rtf")],
