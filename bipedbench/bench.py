@@ -40,6 +40,7 @@ import numpy as np
 
 from bipedbench.engines.base import Capability, SimSetup, mode_capability
 from bipedbench.engines.registry import describe, entries, get_engine
+from bipedbench.errors import Unsupported
 from bipedbench.scenarios.driver import RECORD_DT, simulate
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import load_scenario
@@ -152,7 +153,7 @@ def bench_engines(
             if hasattr(p.cls, "bare_loop") and Capability.CONTINUOUS not in p.cls.capabilities:
                 try:
                     wall, cpu = time_bare(p, steps)
-                except NotImplementedError as err:
+                except Unsupported as err:
                     row["note"] = f"bare n/a: {err}"
                     continue
                 b["bare"], b["bare_cpu"] = min(b["bare"], wall), min(b["bare_cpu"], cpu)

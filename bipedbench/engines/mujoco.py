@@ -44,6 +44,7 @@ import mujoco
 import numpy as np
 
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.errors import Unsupported
 from bipedbench.export.mjcf import (
     CONTACT_IMPEDANCE,
     SLIDES,
@@ -257,7 +258,7 @@ class MujocoEngine:
         then ``mj_step``. No recording, no checks, no per-step copies.
         """
         if self._fixed:
-            raise NotImplementedError("bare_loop: not for a fixed hip")
+            raise Unsupported("bare_loop: not for a fixed hip (the bench runs free walkers)")
         m, d = self.model, self.data
         mj_step = mujoco.mj_step
         target = self._target
