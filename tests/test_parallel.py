@@ -67,7 +67,7 @@ def test_second_compare_is_cached_and_force_recomputes(tmp_path):
     pd.testing.assert_frame_equal(_stable(first), _stable(third))
     assert compare(**kw, overrides=["gait.v0=0.45"]) == 0  # another input: another trial
     assert list(_results(tmp_path)["cached"]) == [False]
-    assert len(list((tmp_path / "trials").iterdir())) == 2
+    assert len([p for p in (tmp_path / "trials").iterdir() if p.is_dir()]) == 2  # + determinism files
 
 
 def test_sweep_results_do_not_depend_on_the_workers():
