@@ -1,6 +1,6 @@
-"""Sweep speed-up from 1 to N workers: 16 short level-gait trials (``gait.v0`` varied).
+"""Sweep speed-up from 1 to N workers: 16 level trials walking the tuned gait (v0 ×0.98…1.02).
 
-    python benchmarks/bench_sweep.py [--trials 16] [--engine mujoco] [--duration 1.0]
+    python benchmarks/bench_sweep.py [--trials 16] [--engine mujoco] [--duration 3.0]
                                      [--workers 2] [--reps 2] [--json]
 
 The 1-worker and N-worker sweeps run interleaved in one process (best of ``--reps`` each),
@@ -13,14 +13,14 @@ from __future__ import annotations
 import argparse
 import json
 
-from bipedbench.bench import bench_sweep
+from bipedbench.bench import SWEEP_DURATION, bench_sweep
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--trials", type=int, default=16)
     p.add_argument("--engine", default="mujoco")
-    p.add_argument("--duration", type=float, default=1.0, help="s of simulated time per trial")
+    p.add_argument("--duration", type=float, default=SWEEP_DURATION, help="s of simulated time per trial")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--reps", type=int, default=2)
     p.add_argument("--json", action="store_true")

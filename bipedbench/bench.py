@@ -43,13 +43,14 @@ from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.errors import Unsupported
 from bipedbench.scenarios.driver import RECORD_DT, simulate
 from bipedbench.scenarios.gait import JointProgram, initial_state
-from bipedbench.scenarios.scenario import load_scenario
+from bipedbench.scenarios.scenario import load_scenario, resolve_scenario
 from bipedbench.state import Q_NAMES
 from bipedbench.trial import run_trial  # imported here, before workers fork (pandas: ~0.3 s)
 
 DEFAULT_STEPS = 20_000  #: engine steps per timed run (2 s of simulated time at dt = 1e-4)
 DEFAULT_REPS = 3  #: interleaved repetitions; the best of each is kept
 RATIO_AIM = 1.3
+SWEEP_DURATION = 3.0  #: simulated s per sweep trial (~0.4 s of wall time each for mujoco)
 
 
 @dataclass
@@ -342,16 +343,23 @@ def mujoco_rollout_bench(steps: int = DEFAULT_STEPS, batch: int = 16, reps: int 
 
 # --- worker sweeps -------------------------------------------------------------------------
 
-def sweep_trial(engine: str, v0: float, duration: float) -> dict[str, Any]:
-    """One short level-gait trial with hip speed ``v0`` (a worker task: picklable, top level)."""
-    scen = load_scenario("level", [f"gait.v0={v0!r}"])
+def sweep_trial(engine: str, v_scale: float, duration: float) -> dict[str, Any]:
+    """One level trial of ``engine``'s tuned gait with its hip speed v0 scaled by ``v_scale``.
+
+    A worker task (picklable, top level). Near the tuned orbit every trial walks the whole
+    ``duration`` (s), so the tasks are of equal length, as in a sweep around a working gait.
+    """
+    tuned = resolve_scenario("level", engine=engine, contact="shared")
+    scen = resolve_scenario("level", [f"gait.v0={tuned.gait.v0 * v_scale!r}"], engine=engine,
+                            contact="shared")
     row, _ = run_trial(engine, scen, "shared", duration=duration)
-    return {"v0": v0, **row}
+    return {"v_scale": v_scale, **row}
 
 
 def sweep_tasks(n_trials: int = 16, engine: str = "mujoco",
-                duration: float = 1.0) -> list[tuple[str, float, float]]:
-    return [(engine, float(v), duration) for v in np.linspace(0.40, 0.60, n_trials)]
+                duration: float = SWEEP_DURATION) -> list[tuple[str, float, float]]:
+    """v0 from 98 % to 102 % of the tuned gait's, ``duration`` s each."""
+    return [(engine, float(v), duration) for v in np.linspace(0.98, 1.02, n_trials)]
 
 
 def time_sweep(tasks: list[tuple], workers: int, executor: str = "local",
@@ -387,7 +395,7 @@ def _time_tasks(fn, tasks: list[tuple], workers: int) -> float:
     return time.perf_counter() - t0
 
 
-def bench_sweep(n_trials: int = 16, engine: str = "mujoco", duration: float = 1.0,
+def bench_sweep(n_trials: int = 16, engine: str = "mujoco", duration: float = SWEEP_DURATION,
                 workers: int = 2, reps: int = 2) -> dict[str, Any]:
     """The sweep's wall time with 1 and with ``workers`` workers, interleaved, best of ``reps``.
 
@@ -444,7 +452,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 def run_bench(engines: str | None = None, contacts: str = "shared,native",
               steps: int = DEFAULT_STEPS, reps: int = DEFAULT_REPS, as_json: bool = False,
               rollout: bool = False, sweep: bool = False, sweep_trials: int = 16,
-              sweep_engine: str = "mujoco", sweep_duration: float = 1.0,
+              sweep_engine: str = "mujoco", sweep_duration: float = SWEEP_DURATION,
               workers: int = 2) -> int:
     """What ``bipedbench bench`` does; prints a table or one JSON object."""
     names = [e for e in engines.split(",") if e] if engines else None

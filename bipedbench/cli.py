@@ -250,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also time a sweep of short trials with 1 and --workers workers")
     p.add_argument("--sweep-trials", type=_positive_int("--sweep-trials"), default=16)
     p.add_argument("--sweep-engine", default="mujoco")
-    p.add_argument("--sweep-duration", type=_positive_float("--sweep-duration"), default=1.0,
+    p.add_argument("--sweep-duration", type=_positive_float("--sweep-duration"), default=3.0,
                    help="s of simulated time per sweep trial")
     p.add_argument("--workers", type=_positive_int("--workers"), default=2,
                    help="workers of the parallel sweep (compared with 1)")

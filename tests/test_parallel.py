@@ -79,22 +79,22 @@ def test_sweep_results_do_not_depend_on_the_workers():
 
     assert stable(one) == stable(two)
     assert all(r["status"] == "walking" for r in one)
-    assert [r["v0"] for r in one] == pytest.approx(np.linspace(0.4, 0.6, 4).tolist())
+    assert [r["v_scale"] for r in one] == pytest.approx(np.linspace(0.98, 1.02, 4).tolist())
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 cores")
 def test_sweep_of_16_trials_is_1_8x_faster_with_2_workers():
-    """A speed target (slow, run separately): 16 short mujoco trials, 1 vs 2 workers.
+    """A speed target (slow, run separately): 16 mujoco trials of 3 s walking, 1 vs 2 workers.
 
     Measured side by side with a pure-CPU calibration through the same runner: the sweep
     must scale as well as the machine lets two processes scale at that moment, and reach
     1.8x whenever the machine gives two processes ~2x (an idle 2-core machine).
     """
-    result = bench_sweep(16, "mujoco", 1.0, workers=2, reps=2)
+    result = bench_sweep(16, "mujoco", 3.0, workers=2, reps=2)
     print(result)
     assert result["efficiency"] >= 0.85, result
-    if result["calibration_speedup"] < 1.9:
+    if result["speedup"] < 1.8 and result["calibration_speedup"] < 1.9:
         pytest.skip(f"the machine gives two processes only {result['calibration_speedup']:.2f}x "
                     f"now (load {result['load_average']:.1f}): 1.8x cannot be judged")
     assert result["speedup"] >= 1.8, result
