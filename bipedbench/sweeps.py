@@ -12,7 +12,8 @@
   symmetric landing only near θ = 0.32 rad.)
 * ``slope`` (Fig. 7): α from −0.2 to 0.2 rad at θ = 0.27 rad with the knee program on: the
   basic motion's nominal A and T_step against α (the paper computed Fig. 7 from the basic
-  movement), beside the tuned values of the stored gaits.
+  movement), beside the tuned values: the reference's slope orbit continued in α with A and
+  T_step free (:mod:`bipedbench.tuning.family`) and every engine's stored orbits.
 """
 
 from __future__ import annotations
@@ -91,16 +92,30 @@ def _slope_point(engine: str, alpha: float, theta: float = 0.27) -> dict[str, An
 
 
 def _tuned_slope_points() -> list[dict[str, Any]]:
-    """A and T_step of the stored tuned gaits, by slope (the reference's)."""
+    """Tuned A and T_step by slope: the reference's slope family, then every stored gait.
+
+    The family (:mod:`bipedbench.tuning.family`) is the slope orbit continued in α with
+    A and T_step free; the stored gaits are each engine's own level and slope orbits.
+    """
+    from bipedbench.tuning.family import stored_family
     from bipedbench.tuning.tune import gaits_dir, load_gait
 
     rows = []
-    for path in sorted(gaits_dir().glob("*-reference-shared.toml")):
+    family = stored_family()
+    for r in (family or {}).get("rows", []):
+        if r["converged"]:
+            rows.append({"engine": "tuned family (reference)", "slope": r["slope"],
+                         "theta": family["theta"], "A": r["A"], "T_step": r["T_step"],
+                         "label": f"residual {r['residual']:.0e}, max|λ| "
+                                  f"{r['max_multiplier']:.2f}"})
+    paths = [p for name in ("level", "slope") for p in gaits_dir().glob(f"{name}-*-shared.toml")]
+    for path in sorted(paths):
         scen, orbit = load_gait(path)
-        rows.append({"engine": "tuned (reference)", "slope": scen.ground.slope,
-                     "theta": scen.gait.theta, "A": scen.gait.A, "T_step": scen.gait.T_step,
-                     "label": path.name})
-    return sorted(rows, key=lambda r: r["slope"])
+        if orbit.get("converged"):
+            rows.append({"engine": f"tuned ({orbit.get('engine', '?')})",
+                         "slope": scen.ground.slope, "theta": scen.gait.theta, "A": scen.gait.A,
+                         "T_step": scen.gait.T_step, "label": path.name})
+    return sorted(rows, key=lambda r: (r["engine"], r["slope"]))
 
 
 def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: int | None = None,

@@ -21,3 +21,34 @@ def test_step_length_sweep_goes_from_scuffing_to_flip_back(tmp_path):
     assert rows[0]["pattern"] == "scuffing"
     assert rows[-1]["pattern"] == "flip-back"
     assert (tmp_path / "sweeps" / "step-length.json").exists()
+
+
+def test_slope_family_is_a_family_of_orbits_across_the_sweep():
+    """The stored slope family (python -m bipedbench.tuning.family): each row an orbit."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from bipedbench.sweeps import _tuned_slope_points
+    from bipedbench.tuning.family import stored_family
+    from bipedbench.tuning.stepmap import StepMap
+    from bipedbench.tuning.tune import gait_path, load_gait
+
+    family = stored_family()
+    assert family is not None, "no stored slope family"
+    rows = [r for r in family["rows"] if r["converged"]]
+    slopes = [r["slope"] for r in rows]
+    # it ends near α = 0.11 rad, where the step map turns non-smooth (module notes)
+    assert max(slopes) >= 0.2 and min(slopes) <= 0.13 and len(rows) >= 5
+    assert all(r["residual"] < 1e-8 for r in rows)
+    assert all(abs(r["advance_m"] - family["step_length_m"]) < 1e-6 for r in rows)
+    assert all(r["T_step"] == rows[0]["T_step"] for r in rows)  # held; A is solved for
+    # the lowest slope of the family maps onto itself in the reference
+    row = rows[0]
+    scen, _ = load_gait(gait_path("slope", "reference", "shared"))
+    scen = replace(scen, gait=replace(scen.gait, A=row["A"], T_step=row["T_step"]),
+                   ground=replace(scen.ground, slope=row["slope"]))
+    s = np.array(row["section"])
+    assert np.max(np.abs(StepMap("reference", scen, rtol=1e-8).step(s).s_next - s)) < 1e-7
+    plotted = [p for p in _tuned_slope_points() if p["engine"] == "tuned family (reference)"]
+    assert len(plotted) == len(rows)

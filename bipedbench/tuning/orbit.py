@@ -92,11 +92,14 @@ def multipliers(J_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol: float = 1e-10,
                 max_iter: int = 40, h: float = 1e-6, workers: int | None = None,
                 min_advance: float = MIN_ADVANCE, bounds: dict | None = None,
-                verbose: bool = False, callback: Callable | None = None) -> Orbit:
+                verbose: bool = False, callback: Callable | None = None,
+                advance: float | None = None) -> Orbit:
     """Levenberg–Marquardt shooting for P(s; p) = s from s0 (and the gait's free fields).
 
     Rejected trial points: non-finite, fallen, or advancing less than ``min_advance`` m per
-    step (the standing fixed point). ``bounds`` maps a free field to (lo, hi).
+    step (the standing fixed point). ``bounds`` maps a free field to (lo, hi). ``advance``
+    (m): also require that step length along the ground (one more equation, so one free field
+    keeps the system square).
     """
     free = tuple(free)
     gait0 = stepmap.scenario.gait
@@ -106,10 +109,19 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
     for j, k in enumerate(free):
         if bounds and k in bounds:
             lo[NS + j], hi[NS + j] = bounds[k]
+    def full(R: np.ndarray, adv: np.ndarray) -> np.ndarray:
+        return R if advance is None else np.hstack([R, (adv - advance)[:, None]])
+
+    def jac(z: np.ndarray, r0: np.ndarray) -> np.ndarray:
+        hs = h * np.maximum(1.0, np.abs(z))
+        Z = np.repeat(z[None, :], len(z), axis=0) + np.diag(hs)
+        F = full(*residual_batch(stepmap, Z, free, workers)[:2])
+        return (F - r0[None, :]).T / hs[None, :]
+
     R, adv, ok = residual_batch(stepmap, z[None, :], free, workers)
-    r, a = R[0], adv[0]
+    r, a = full(R, adv)[0], adv[0]
     if not ok[0] or a < min_advance:
-        r = np.full(NS, np.nan)
+        r = np.full(len(r), np.nan)
     lam = 1e-3
     history: list[float] = []
     J = None
@@ -123,7 +135,7 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
             callback(it, z, err)
         if err < tol or not math.isfinite(err):
             break
-        J, r = jacobian(stepmap, z, free, h, workers, r0=r)
+        J = jac(z, r)
         # scale columns
         JtJ = J.T @ J
         g = J.T @ r
@@ -137,7 +149,7 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
                 continue
             zt = np.clip(z + dz, lo, hi)
             Rt, at, okt = residual_batch(stepmap, zt[None, :], free, workers)
-            rt = Rt[0]
+            rt = full(Rt, at)[0]
             if okt[0] and at[0] >= min_advance and np.linalg.norm(rt) < np.linalg.norm(r):
                 z, r, a = zt, rt, at[0]
                 lam = max(lam / 5, 1e-12)
@@ -148,8 +160,8 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
             break
     err = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else math.inf
     if J is None or err < tol:
-        J, r2 = jacobian(stepmap, z, free, h, workers, r0=r)
-    mult, DP = multipliers(J)
+        J = jac(z, r)
+    mult, DP = multipliers(J[:NS])
     return Orbit(s=z[:NS].copy(), gait=_gait_with(gait0, free, z[NS:]), residual=err,
                  multipliers=mult, jacobian=DP, advance=float(a), converged=err < tol,
                  iterations=it, engine=stepmap.engine, free=free, history=history)

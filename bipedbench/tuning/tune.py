@@ -226,6 +226,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
             if final is None else ():
         dt_k = scenario.gait.T_step / (n0 + k) if engine != "reference" else None
         mp_k = StepMap(engine, scenario, contact, dt=dt_k)
+        if engine != "reference":  # slides started where the walk has them (StepMap notes)
+            mp_k.calibrate_slides(orbit.s if final is None else final.s)
         o = solve_orbit(mp_k, orbit.s if final is None else final.s, free=(), tol=tol,
                         max_iter=max_iter, h=h)
         if engine != "reference":
