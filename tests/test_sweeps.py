@@ -38,8 +38,8 @@ def test_slope_family_is_a_family_of_orbits_across_the_sweep():
     assert family is not None, "no stored slope family"
     rows = [r for r in family["rows"] if r["converged"]]
     slopes = [r["slope"] for r in rows]
-    # it ends near α = 0.11 rad, where the step map turns non-smooth (module notes)
-    assert max(slopes) >= 0.2 and min(slopes) <= 0.13 and len(rows) >= 5
+    # it ends near α = 0.1 rad, at a fold of A(α) (module notes)
+    assert max(slopes) >= 0.2 and min(slopes) <= 0.1 and len(rows) >= 6
     assert all(r["residual"] < 1e-8 for r in rows)
     assert all(abs(r["advance_m"] - family["step_length_m"]) < 1e-6 for r in rows)
     assert all(r["T_step"] == rows[0]["T_step"] for r in rows)  # held; A is solved for
@@ -47,7 +47,8 @@ def test_slope_family_is_a_family_of_orbits_across_the_sweep():
     row = rows[0]
     scen, _ = load_gait(gait_path("slope", "reference", "shared"))
     scen = replace(scen, gait=replace(scen.gait, A=row["A"], T_step=row["T_step"]),
-                   ground=replace(scen.ground, slope=row["slope"]))
+                   ground=replace(scen.ground, slope=row["slope"]),
+                   contact=replace(scen.contact, touchdown=family["touchdown"]))
     s = np.array(row["section"])
     assert np.max(np.abs(StepMap("reference", scen, rtol=1e-8).step(s).s_next - s)) < 1e-7
     plotted = [p for p in _tuned_slope_points() if p["engine"] == "tuned family (reference)"]

@@ -10,11 +10,23 @@ and A free under one more equation: the step length stays the 0.2 rad orbit's (a
 system, so an isolated orbit and a well-defined A(α)). A failed solve halves the α step (down
 to ``MIN_STEP``); the branch ends there and the failure is recorded.
 
-Why this reading: with A and T_step both held, the orbit folds at α ≈ 0.18 rad (measured:
-its step shrinks from 0.356 m at 0.2 to 0.292 m at 0.1875, and there is no orbit at 0.178),
-so one program does not walk every slope; with both free the system is underdetermined and
-the solver drifts along a set of orbits (A jumped 2.0 → 1.3 cm over 0.0125 rad), so
-"tuned A against α" would be arbitrary.
+The swing foot's clearance: below α ≈ 0.119 rad the swing foot of this law scuffs the ground
+at mid-swing (at 0.114 it touches at 35–55 % of the step), a new contact event that makes the
+step map non-smooth (largest |λ| ~1e7) and ended the family there. The family therefore uses
+the compass gait's touchdown rule ``ahead`` (the published walkers ignore mid-swing scuffing
+the same way: a foot out of contact touches down only once it is ahead of the other foot).
+Where no scuff happens it changes nothing: the stored 0.2 rad orbit is an orbit of both.
+
+Measured (``touchdown = "ahead"``): the family runs from 0.2 down to 0.097 rad, A rising
+1.28 → 3.08 cm; there dA/dα → 0 (3.04, 3.08, then 3.10 cm at the failed 0.092), a fold: at
+this step length and T_step no orbit continues to lower slopes by natural continuation
+(:func:`bipedbench.tuning.orbit.continuation`, pseudo-arclength, could follow the turn).
+
+Why A is solved at a constant step length: with A and T_step both held, the orbit folds at
+α ≈ 0.18 rad (measured: its step shrinks from 0.356 m at 0.2 to 0.292 m at 0.1875, and there
+is no orbit at 0.178), so one program does not walk every slope; with both free the system is
+underdetermined and the solver drifts along a set of orbits (A jumped 2.0 → 1.3 cm over
+0.0125 rad), so "tuned A against α" would be arbitrary.
 
 Regenerate the stored family: ``python -m bipedbench.tuning.family`` (about 15 minutes on
 2 cores); ``bipedbench sweep slope`` plots it beside the basic motion.
@@ -39,6 +51,8 @@ ALPHA_RANGE = (-0.2, 0.2)  #: rad, the sweep's span
 STEP = 0.025  #: rad, the initial continuation step
 MIN_STEP = 0.003  #: rad: a solve that fails at this step ends the branch
 FAMILY_FILE = "slope-family-reference-shared.json"
+#: the swing foot's clearance (module notes): it may touch down only ahead of the stance foot
+TOUCHDOWN = "ahead"
 
 
 def family_path() -> Path:
@@ -96,6 +110,7 @@ def slope_family(tol: float = 1e-9, verbose: bool = True) -> dict[str, Any]:
 
     t0 = time.time()
     scen, info = load_gait(gait_path("slope", "reference", "shared"))
+    scen = replace(scen, contact=replace(scen.contact, touchdown=TOUCHDOWN))
     start = Orbit(s=np.array(info["section"]), gait=scen.gait, residual=info["residual"],
                   multipliers=np.array([]), jacobian=np.eye(NS), advance=info.get("advance_m", 0),
                   converged=True, iterations=0, engine="reference", free=FREE)
@@ -108,7 +123,7 @@ def slope_family(tol: float = 1e-9, verbose: bool = True) -> dict[str, Any]:
     return {"free": list(FREE), "step_length_m": start.advance, "tol": tol,
             "engine": "reference", "contact": "shared",
             "knee": scen.gait.knee, "theta": scen.gait.theta, "v_eps": scen.contact.v_eps,
-            "c": scen.contact.c, "wall_s": time.time() - t0,
+            "c": scen.contact.c, "touchdown": scen.contact.touchdown, "wall_s": time.time() - t0,
             "command": "python -m bipedbench.tuning.family", "rows": rows}
 
 
