@@ -20,7 +20,7 @@ Where no scuff happens it changes nothing: the stored 0.2 rad orbit is an orbit 
 Measured (``touchdown = "ahead"``): the family runs from 0.2 down to 0.097 rad, A rising
 1.28 → 3.08 cm; there dA/dα → 0 (3.04, 3.08, then 3.10 cm at the failed 0.092), a fold: at
 this step length and T_step no orbit continues to lower slopes by natural continuation
-(:func:`bipedbench.tuning.orbit.continuation`, pseudo-arclength, could follow the turn).
+(a pseudo-arclength continuation would follow the turn; it is not built).
 
 Why A is solved at a constant step length: with A and T_step both held, the orbit folds at
 α ≈ 0.18 rad (measured: its step shrinks from 0.356 m at 0.2 to 0.292 m at 0.1875, and there

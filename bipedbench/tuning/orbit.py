@@ -1,4 +1,4 @@
-"""Periodic orbits of the step map: Levenberg–Marquardt shooting, Floquet multipliers, continuation.
+"""Periodic orbits of the step map: Levenberg–Marquardt shooting and Floquet multipliers.
 
 The unknowns are the section state s (7,) and optionally some gait fields p ("free", e.g.
 ``("psi", "T_step")``); the residual is R(s, p) = P(s; p) − s with P the step map of
@@ -65,21 +65,6 @@ def residual_batch(stepmap: StepMap, Z: np.ndarray, free: Sequence[str],
     adv = np.array([r.advance for r in res])
     ok = np.array([r.ok for r in res]) & np.all(np.isfinite(R), axis=1)
     return R, adv, ok
-
-
-def jacobian(stepmap: StepMap, z: np.ndarray, free: Sequence[str], h: float = 1e-6,
-             workers: int | None = None, r0: np.ndarray | None = None):
-    """Forward-difference Jacobian of R at z (7, n) and R(z) (7,), all columns in one call."""
-    n = len(z)
-    Z = np.repeat(z[None, :], n + (r0 is None), axis=0)
-    hs = h * np.maximum(1.0, np.abs(z))
-    for j in range(n):
-        Z[j, j] += hs[j]
-    R, adv, ok = residual_batch(stepmap, Z, free, workers)
-    if r0 is None:
-        r0 = R[-1]
-    J = (R[:n] - r0[None, :]).T / hs[None, :]
-    return J, r0
 
 
 def multipliers(J_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -167,114 +152,4 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
                  iterations=it, engine=stepmap.engine, free=free, history=history)
 
 
-def newton_fixed(stepmap: StepMap, s0: np.ndarray, **kw) -> Orbit:
-    """Square Newton/LM on the 7 section unknowns only (all gait fields fixed)."""
-    return solve_orbit(stepmap, s0, (), **kw)
-
-
-# --- pseudo-arclength continuation ------------------------------------------------------------
-@dataclass
-class ContinuationPoint:
-    value: float
-    orbit: Orbit
-
-
-def continuation(make_map: Callable[[float], StepMap], orbit: Orbit, start: float, stop: float,
-                 free: Sequence[str] = (), ds: float = 0.01, max_points: int = 50,
-                 h: float = 1e-6, tol: float = 1e-9, workers: int | None = None,
-                 verbose: bool = False) -> list[ContinuationPoint]:
-    """Pseudo-arclength continuation of an orbit in a scalar parameter λ (slope, A, …).
-
-    ``make_map(λ)`` gives the step map at λ; unknowns y = (s, p_free, λ); predictor along the
-    null vector of [∂R/∂(s,p), ∂R/∂λ], corrector by Newton on R = 0 plus the arclength
-    condition (minimum-norm steps when the free fields make the system underdetermined).
-    """
-    free = tuple(free)
-    gait = orbit.gait
-
-    def R_of(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        out_r, out_a, out_ok = [], [], []
-        # group by λ (one map per λ)
-        for y in Y:
-            mp = make_map(float(y[-1]))
-            mp = mp.with_gait_obj(replace(mp.scenario.gait, **{k: getattr(gait, k) for k in ()}))
-            R, a, ok = residual_batch(mp, y[None, :-1], free, workers)
-            out_r.append(R[0])
-            out_a.append(a[0])
-            out_ok.append(ok[0])
-        return np.array(out_r), np.array(out_a), np.array(out_ok)
-
-    def jac(y: np.ndarray, r0: np.ndarray) -> np.ndarray:
-        n = len(y)
-        hs = h * np.maximum(1.0, np.abs(y))
-        # the state/free columns share one map: batch them; the λ column separately
-        mp = make_map(float(y[-1]))
-        Z = np.repeat(y[None, :-1], n - 1, axis=0)
-        for j in range(n - 1):
-            Z[j, j] += hs[j]
-        R, _, _ = residual_batch(mp, Z, free, workers)
-        yl = y.copy()
-        yl[-1] += hs[-1]
-        Rl, _, _ = R_of(yl[None, :])
-        cols = np.vstack([R, Rl])
-        return (cols - r0[None, :]).T / hs[None, :]
-
-    y = np.concatenate([orbit.s, [getattr(orbit.gait, k) for k in free], [start]])
-    r0, _, _ = R_of(y[None, :])
-    r0 = r0[0]
-    J = jac(y, r0)
-    # tangent: null vector (last right-singular vector) oriented towards stop
-    _, _, Vt = np.linalg.svd(J)
-    tan = Vt[-1]
-    if np.sign(tan[-1]) != np.sign(stop - start):
-        tan = -tan
-    points = [ContinuationPoint(start, orbit)]
-    for _ in range(max_points):
-        yp = y + ds * tan
-        yc = yp.copy()
-        ok_pt = False
-        for _it in range(8):
-            rc, ac, okc = R_of(yc[None, :])
-            rc, ac, okc = rc[0], ac[0], okc[0]
-            if not okc or ac < MIN_ADVANCE:
-                break
-            arc = float(tan @ (yc - y) - ds)
-            err = max(float(np.max(np.abs(rc))), abs(arc))
-            if verbose:
-                print(f"   λ={yc[-1]:+.5f} |R|={err:.2e}")
-            if err < tol:
-                ok_pt = True
-                break
-            Jc = jac(yc, rc)
-            Aug = np.vstack([Jc, tan])
-            rhs = -np.concatenate([rc, [arc]])
-            dy = np.linalg.lstsq(Aug, rhs, rcond=None)[0]
-            yc = yc + dy
-        if not ok_pt:
-            ds /= 2
-            if abs(ds) < 1e-4:
-                break
-            continue
-        Jc = jac(yc, rc)
-        _, _, Vt = np.linalg.svd(Jc)
-        new_tan = Vt[-1]
-        if new_tan @ tan < 0:
-            new_tan = -new_tan
-        y, tan = yc, new_tan
-        mult, DP = multipliers(Jc[:, :-1])
-        orb = Orbit(s=y[:NS].copy(), gait=_gait_with(make_map(float(y[-1])).scenario.gait, free,
-                                                     y[NS:-1]),
-                    residual=float(np.max(np.abs(rc))), multipliers=mult, jacobian=DP,
-                    advance=float(ac), converged=True, iterations=_it, engine=orbit.engine,
-                    free=free)
-        points.append(ContinuationPoint(float(y[-1]), orb))
-        if verbose:
-            print(f"  point λ={y[-1]:+.5f} max|mult|={orb.max_multiplier:.3f}")
-        if (y[-1] - stop) * np.sign(stop - start) >= 0:
-            break
-        ds = min(ds * 1.5, 0.05)
-    return points
-
-
-__all__ = ["MIN_ADVANCE", "ContinuationPoint", "Orbit", "continuation", "jacobian",
-           "multipliers", "newton_fixed", "residual_batch", "solve_orbit"]
+__all__ = ["MIN_ADVANCE", "Orbit", "multipliers", "residual_batch", "solve_orbit"]
