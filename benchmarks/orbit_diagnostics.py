@@ -25,9 +25,9 @@ import numpy as np
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import load_scenario
 from bipedbench.state import KNEE0
-from bipedbench.tuning.orbit import Orbit, solve_orbit
+from bipedbench.tuning.orbit import solve_orbit
 from bipedbench.tuning.stepmap import NS, StepMap, swap
-from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait, tune
+from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait, stored_orbit, tune
 
 
 def _stored(scenario: str, engine: str, contact: str):
@@ -75,9 +75,7 @@ def veps(v_eps: float, engines: list[str]) -> None:
 
 def native_path(engine: str, n: int, c1: float, t1: float) -> None:
     scen, info = load_gait(gait_path("level", engine, "native"))
-    prev = Orbit(s=np.array(info["section"]), gait=scen.gait, residual=info["residual"],
-                 multipliers=np.array([]), jacobian=np.eye(NS), advance=0.0, converged=True,
-                 iterations=0, engine=engine)
+    prev = stored_orbit(scen, info)
     c0, t0 = scen.contact.c, scen.gait.T_step
     for i in range(1, n + 1):
         c, t = c0 + i / n * (c1 - c0), t0 + i / n * (t1 - t0)

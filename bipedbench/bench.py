@@ -350,8 +350,7 @@ def sweep_trial(engine: str, v_scale: float, duration: float) -> dict[str, Any]:
     ``duration`` (s), so the tasks are of equal length, as in a sweep around a working gait.
     """
     tuned = resolve_scenario("level", engine=engine, contact="shared")
-    scen = resolve_scenario("level", [f"gait.v0={tuned.gait.v0 * v_scale!r}"], engine=engine,
-                            contact="shared")
+    scen = tuned.with_overrides({"gait.v0": tuned.gait.v0 * v_scale})
     row, _ = run_trial(engine, scen, "shared", duration=duration)
     return {"v_scale": v_scale, **row}
 

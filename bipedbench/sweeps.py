@@ -12,8 +12,9 @@
   symmetric landing only near θ = 0.32 rad.)
 * ``slope`` (Fig. 7): α from −0.2 to 0.2 rad at θ = 0.27 rad with the knee program on: the
   basic motion's nominal A and T_step against α (the paper computed Fig. 7 from the basic
-  movement), beside the tuned values: the reference's slope orbit continued in α with A and
-  T_step free (:mod:`bipedbench.tuning.family`) and every engine's stored orbits.
+  movement), beside the tuned values: the reference's slope orbit continued in α with A
+  solved at a constant step length (:mod:`bipedbench.tuning.family`) and every engine's
+  stored orbits.
 """
 
 from __future__ import annotations
@@ -95,7 +96,8 @@ def _tuned_slope_points() -> list[dict[str, Any]]:
     """Tuned A and T_step by slope: the reference's slope family, then every stored gait.
 
     The family (:mod:`bipedbench.tuning.family`) is the slope orbit continued in α with
-    A and T_step free; the stored gaits are each engine's own level and slope orbits.
+    T_step held and A solved at a constant step length; the stored gaits are each engine's
+    own level and slope orbits.
     """
     from bipedbench.tuning.family import stored_family
     from bipedbench.tuning.tune import gaits_dir, load_gait

@@ -94,13 +94,7 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
         )
     data = load_toml(path)
     data.setdefault("name", path.stem)
-    scen = scenario_from_mapping(data, source)
-    if overrides:
-        try:
-            scen = scen.with_overrides(overrides)
-        except SpecError as err:
-            raise err.with_source("--set") from None
-    return scen
+    return _with_cli_overrides(scenario_from_mapping(data, source), overrides)
 
 
 def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto") -> Scenario:
@@ -145,9 +139,14 @@ def resolve_scenario(
     scen = load_scenario(name_or_path)
     if engine is not None:
         scen = with_tuned_gait(scen, engine, contact, gait)
-    if overrides:
-        try:
-            scen = scen.with_overrides(overrides)
-        except SpecError as err:
-            raise err.with_source("--set") from None
-    return scen
+    return _with_cli_overrides(scen, overrides)
+
+
+def _with_cli_overrides(scen: Scenario, overrides: list[str] | None) -> Scenario:
+    """``scen`` with ``--set`` overrides applied; a bad one is an error from ``--set``."""
+    if not overrides:
+        return scen
+    try:
+        return scen.with_overrides(overrides)
+    except SpecError as err:
+        raise err.with_source("--set") from None

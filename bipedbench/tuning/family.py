@@ -44,7 +44,7 @@ import numpy as np
 
 from bipedbench.tuning.orbit import Orbit, solve_orbit
 from bipedbench.tuning.stepmap import NS, StepMap
-from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait
+from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait, stored_orbit
 
 FREE: tuple[str, ...] = ("A",)  #: gait fields solved for with the orbit (module notes)
 ALPHA_RANGE = (-0.2, 0.2)  #: rad, the sweep's span
@@ -111,11 +111,9 @@ def slope_family(tol: float = 1e-9, verbose: bool = True) -> dict[str, Any]:
     t0 = time.time()
     scen, info = load_gait(gait_path("slope", "reference", "shared"))
     scen = replace(scen, contact=replace(scen.contact, touchdown=TOUCHDOWN))
-    start = Orbit(s=np.array(info["section"]), gait=scen.gait, residual=info["residual"],
-                  multipliers=np.array([]), jacobian=np.eye(NS), advance=info.get("advance_m", 0),
-                  converged=True, iterations=0, engine="reference", free=FREE)
+    start = replace(stored_orbit(scen, info), free=FREE)
     alpha0 = scen.ground.slope
-    rows = [{**_row(alpha0, start), "max_multiplier": info.get("max_multiplier")}]
+    rows = [_row(alpha0, start)]
     for stop in (ALPHA_RANGE[0], ALPHA_RANGE[1]):
         say(f"continuing from slope {alpha0:+.3f} towards {stop:+.3f}")
         rows += _branch(scen, start, alpha0, stop, tol, say, start.advance)

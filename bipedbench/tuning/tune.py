@@ -175,9 +175,7 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         else:
             scen_s, info = load_gait(seed, scenario)
             scenario = scen_s
-            orbit = Orbit(s=np.array(info["section"]), gait=scen_s.gait, residual=info["residual"],
-                          multipliers=np.array([]), jacobian=np.eye(NS), advance=0.0,
-                          converged=True, iterations=0, engine=info["engine"])
+            orbit = stored_orbit(scen_s, info)
         scenario = replace(scenario, gait=orbit.gait)
         say(f"seeded from {orbit.engine} orbit (residual {orbit.residual:.1e})")
         if contact_overrides:
@@ -226,10 +224,10 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
             if final is None else ():
         dt_k = scenario.gait.T_step / (n0 + k) if engine != "reference" else None
         mp_k = StepMap(engine, scenario, contact, dt=dt_k)
+        s_start = orbit.s if final is None else final.s
         if engine != "reference":  # slides started where the walk has them (StepMap notes)
-            mp_k.calibrate_slides(orbit.s if final is None else final.s)
-        o = solve_orbit(mp_k, orbit.s if final is None else final.s, free=(), tol=tol,
-                        max_iter=max_iter, h=h)
+            mp_k.calibrate_slides(s_start)
+        o = solve_orbit(mp_k, s_start, free=(), tol=tol, max_iter=max_iter, h=h)
         if engine != "reference":
             say(f"{engine}: dt = T_step/{n0 + k}: residual {o.residual:.1e}")
         if final is None or o.residual < final.residual:
@@ -336,6 +334,16 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
     return scen, data.get("orbit", {})
 
 
+def stored_orbit(scenario: Scenario, orbit: dict) -> Orbit:
+    """A gait file's ``[orbit]`` table (from :func:`load_gait`) as an :class:`Orbit` for
+    ``scenario``'s gait; the Jacobian is not stored (identity)."""
+    mult = np.array(orbit.get("multipliers_re", [])) + 1j * np.array(orbit.get("multipliers_im", []))
+    return Orbit(s=np.array(orbit["section"]), gait=scenario.gait, residual=orbit["residual"],
+                 multipliers=mult, jacobian=np.eye(NS), advance=orbit.get("advance_m", 0.0),
+                 converged=bool(orbit.get("converged", True)), iterations=0,
+                 engine=orbit["engine"])
+
+
 def stored_gait(scenario_name: str, engine: str, contact: str = "shared"
                 ) -> tuple[Scenario, dict] | None:
     """The package's tuned gait for (scenario, engine, contact), or None."""
@@ -344,7 +352,7 @@ def stored_gait(scenario_name: str, engine: str, contact: str = "shared"
 
 
 __all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gaits_dir", "load_gait",
-           "seed_search", "stored_gait", "tune", "walk_from", "write_gait"]
+           "seed_search", "stored_gait", "stored_orbit", "tune", "walk_from", "write_gait"]
 
 
 def main(argv: list[str] | None = None) -> None:
