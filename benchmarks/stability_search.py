@@ -41,5 +41,5 @@ for eng in ("mujoco", "reference"):
     t0 = time.time()
     rec = run(eng, replace(scen, duration=120.0), "shared", initial=(q0, qd0))
     m = compute_metrics(rec)
-    print(json.dumps({"engine": eng, "status": m["status"], "steps": m["steps"], "sim_s": rec.sim_s,
+    print(json.dumps({"engine": eng, "status": m["status"], "steps": m["steps_total"], "sim_s": rec.sim_s,
                       "wall": time.time() - t0, "reason": m["reason"]}), flush=True)

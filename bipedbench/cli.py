@@ -9,20 +9,18 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
+from bipedbench import argtypes as at
+from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.errors import BipedbenchError, SpecError
 
+if TYPE_CHECKING:
+    from bipedbench.scenarios.scenario import Scenario
 
-def _positive_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a number") from None
-        if not value > 0 or value == float("inf"):
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a finite number > 0")
-        return value
-    return parse
+_positive_float = at.positive_float
+_positive_int = at.positive_int
+ENGINE_HELP = "registered engine (see `bipedbench engines`) or package.module:Class (default: %(default)s)"
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:
@@ -31,15 +29,45 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
                    help="override a scenario field, e.g. gait.v0=0.6 (repeatable)")
 
 
+def _engine_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", type=at.engine("--engine"), default="reference", help=ENGINE_HELP)
+
+
+def _contact_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--contact", choices=CONTACT_MODES, default="shared",
+                   help="shared (the one contact law, applied by the harness) or native (the "
+                        "engine's own contact; default: %(default)s)")
+
+
+def _contacts_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--contact", type=at.choice_list("--contact", CONTACT_MODES),
+                   default="shared,native", metavar="MODES",
+                   help="comma-separated contact modes: shared, native (default: %(default)s)")
+
+
+def _time_args(p: argparse.ArgumentParser, dt: bool = True) -> None:
+    if dt:
+        p.add_argument("--dt", type=at.scenario_field("--dt", "dt"), default=None,
+                       help="s (scenario's if unset)")
+    p.add_argument("--duration", type=at.scenario_field("--duration", "duration"), default=None,
+                   help="s (scenario's if unset)")
+
+
 def _gait_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--gait", default="auto",
-                   help="auto (the tuned gait stored for the engine), none (the scenario's own) "
+    p.add_argument("--gait", type=at.gait_choice(), default="auto",
+                   help="auto (the tuned gait stored for the engine), reference (the reference's "
+                        "stored gait and orbit start, for every engine), none (the scenario's own) "
                         "or a gait TOML from `bipedbench tune`")
 
 
+def _workers_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=_positive_int("--workers"), default=None,
+                   help="worker processes (default: all cores)")
+
+
 def _parallel_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all cores)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    _workers_arg(p)
+    p.add_argument("--executor", type=at.executor(), default="local", help="local or dask (default: local)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (with --executor dask)")
     p.add_argument("--timeout", type=_positive_float("--timeout"), default=900.0,
                    help="s per trial before it is killed and reported as timeout")
@@ -53,28 +81,83 @@ def cmd_engines(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(infos, indent=2))
         return 0
-    for info in infos:
-        state = info["version"] if info["available"] else f"unavailable ({info['reason']})"
-        print(f"{info['name']:<10} {info['source']:<10} {state}")
+    rows = [("NAME", "SOURCE", "VERSION")]
+    rows += [(i["name"], i["source"], i["version"] if i["available"] else f"unavailable ({i['reason']})")
+             for i in infos]
+    width = [max(len(r[c]) for r in rows) for c in (0, 1)]
+    for name, source, state in rows:
+        print(f"{name:<{width[0]}}  {source:<{width[1]}}  {state}")
     return 0
+
+
+def _captured(fn, kwargs: dict) -> tuple[int, str, str | None]:
+    """``fn(**kwargs)`` with its stdout kept: (exit status, what it printed, a bipedbench error)."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            return fn(**kwargs), buf.getvalue(), None
+    except BipedbenchError as err:
+        return 2, buf.getvalue(), str(err)
+
+
+def _isolated(what: str, fn, **kwargs) -> int:
+    """Run a command's engine work in a worker process: an adapter that segfaults, aborts or
+    exits ends the command with one line naming it, not silently."""
+    from bipedbench.parallel import run_isolated
+
+    status, value = run_isolated(_captured, (fn, kwargs))
+    if status != "ok":
+        print(f"bipedbench: error: {what}: {value}", file=sys.stderr)
+        return 1
+    code, text, error = value
+    sys.stdout.write(text)
+    if error is not None:
+        raise BipedbenchError(error)
+    return code
+
+
+def _check_times(scen: Scenario, duration: float | None, dt: float | None) -> None:
+    """``--duration`` and ``--dt`` against each other and the scenario's (dt <= duration), before
+    anything runs."""
+    d = scen.duration if duration is None else duration
+    h = scen.dt if dt is None else dt
+    if h > d:
+        if dt is not None:
+            raise SpecError("--dt", h, f"must be <= the duration ({d:g} s)")
+        raise SpecError("--duration", d, f"must be >= the time step dt ({h:g} s)")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from bipedbench.engines.registry import get_entry
+    from bipedbench.parallel import run_isolated
     from bipedbench.scenarios.scenario import resolve_scenario
-    from bipedbench.trial import run_trial, save_trial
+    from bipedbench.trial import clear_trial_files, run_trial, save_trial
 
     get_entry(args.engine)  # unknown engine -> error before anything runs
     scen = resolve_scenario(args.scenario, args.overrides, args.engine, args.contact, args.gait)
-    row, rec = run_trial(args.engine, scen, args.contact, args.dt, args.duration)
+    _check_times(scen, args.duration, args.dt)
+    status, value = run_isolated(run_trial, (args.engine, scen, args.contact, args.dt, args.duration),
+                                 args.timeout)
+    row, rec = value if status == "ok" else ({
+        "engine": args.engine, "scenario": scen.name, "contact": args.contact, "status": status,
+        "reason": value}, None)
     if args.out:
-        save_trial(Path(args.out), row, rec)
+        out = Path(args.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            clear_trial_files(out)  # no file of an earlier run beside this one
+            save_trial(out, row, rec)
+        except OSError as err:
+            raise BipedbenchError(f"--out: cannot write {out}: {err.strerror or err}") from err
     if args.json:
         print(json.dumps(row))
     else:
         for key, value in row.items():
             print(f"{key:>24}: {value}")
-    return 0 if row["status"] not in ("failed", "unavailable", "unsupported") else 1
+    return 0 if row["status"] not in ("failed", "timeout", "unavailable", "unsupported") else 1
 
 
 def cmd_export(args: argparse.Namespace) -> int:
@@ -84,7 +167,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.format == "mjcf":
         from bipedbench.export.mjcf import to_mjcf
 
-        text = to_mjcf(scen.body, scen.ground, "native", scen.dt, contact=scen.contact)
+        text = to_mjcf(scen.body, scen.ground, "native", scen.dt, contact=scen.contact, portable=True)
     else:
         from bipedbench.export.urdf import to_urdf
 
@@ -93,18 +176,49 @@ def cmd_export(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text, encoding="utf-8")
     print(f"wrote {args.format} to {out}")
+    print(EXPORT_NOTES[args.format])
     return 0
+
+
+EXPORT_NOTES = {
+    "mjcf": "note: drive the prescribed slides through mjModel.eq_data (see the comment in the "
+            "file); its slide rows are stable under every integrator and lag their targets by "
+            "~1e-4 m under load (bipedbench's own model tracks exactly, under integrator=discrete only)",
+    "urdf": "note: in PyBullet load it with flags=p.URDF_USE_INERTIA_FROM_FILE and "
+            "useFixedBase=True: without the flag PyBullet derives the inertias from the collision "
+            "shapes (zero for the thighs and shanks) and the legs' inertia about the hip comes out ~4 % low",
+}
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from bipedbench.compare import compare
+    from bipedbench.scenarios.scenario import load_scenario
 
+    for name in args.scenarios.split(","):
+        _check_times(load_scenario(name, args.overrides), args.duration, None)
     return compare(
         engines=args.engines, scenarios=args.scenarios, contacts=args.contact,
         out=Path(args.out), duration=args.duration, overrides=args.overrides,
         workers=args.workers, csv=args.csv, force=args.force, timeout=args.timeout,
         executor=args.executor, scheduler=args.scheduler, gait=args.gait,
     )
+
+
+def _seeded_contact_overrides(args: argparse.Namespace) -> dict | None:
+    """The ``--set contact.*`` values to apply over a ``--seed`` gait's own contact law; a
+    ``--set gait.*`` with a seed is refused (the seed orbit is the gait)."""
+    from bipedbench.config import parse_override
+    from bipedbench.errors import NO_VALUE, SpecError
+
+    if not args.seed:
+        return None
+    items = [parse_override(o) for o in args.overrides or []]
+    for key, _ in items:
+        if key.startswith("gait."):
+            raise SpecError(f"--set {key}", NO_VALUE, "the gait of a --seed run is the seed "
+                                                      "orbit's: drop --seed to tune from the "
+                                                      "scenario's gait")
+    return {k.partition(".")[2]: v for k, v in items if k.startswith("contact.")} or None
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
@@ -118,7 +232,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     free = tuple(f for f in (args.engine_free or "").split(",") if f)
     res = tune(args.engine, scen, args.contact, seed=args.seed, out=args.out or "default",
                n_candidates=args.candidates, rng_seed=args.rng_seed, command=command,
-               engine_free=free)
+               engine_free=free, contact_overrides=_seeded_contact_overrides(args))
     orbit = res.orbit
     print(f"wrote {res.path}: residual {orbit.residual:.2e}, largest |multiplier| "
           f"{max(abs(m) for m in orbit.multipliers):.3f}, steps before fall {res.steps_before_fall}")
@@ -158,26 +272,18 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_check_engine(args: argparse.Namespace) -> int:
     from bipedbench.conformance import check_engine
+    from bipedbench.engines.registry import get_engine
 
-    return check_engine(args.engine, contacts=args.contact, as_json=args.json)
-
-
-def _positive_int(name: str):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer >= 1")
-        return value
-    return parse
+    get_engine(args.engine)  # unknown or unavailable -> error before anything runs
+    return _isolated(f"check-engine {args.engine}", check_engine, name=args.engine,
+                     contacts=args.contact, as_json=args.json)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from bipedbench.bench import run_bench
 
-    return run_bench(
+    return _isolated(
+        f"bench (engines: {args.engines or 'all'})", run_bench,
         engines=args.engines, contacts=args.contact, steps=args.steps, reps=args.reps,
         as_json=args.json, rollout=args.rollout, sweep=args.sweep, sweep_trials=args.sweep_trials,
         sweep_engine=args.sweep_engine, sweep_duration=args.sweep_duration,
@@ -186,60 +292,67 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bipedbench", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = at.OneLineParser(prog="bipedbench", description=__doc__.splitlines()[0].replace("``", ""))
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=at.OneLineParser)
 
     p = sub.add_parser("engines", help="list the registered engines and their availability")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_engines)
 
     p = sub.add_parser("run", help="run one scenario on one engine")
-    p.add_argument("--engine", default="reference")
+    _engine_arg(p)
     _scenario_args(p)
-    p.add_argument("--contact", choices=("shared", "native"), default="shared")
-    p.add_argument("--dt", type=_positive_float("--dt"), default=None, help="s (scenario's if unset)")
-    p.add_argument("--duration", type=_positive_float("--duration"), default=None, help="s")
-    p.add_argument("--out", default=None, help="folder for trajectory.parquet and result.json")
+    _contact_arg(p)
+    _time_args(p)
+    p.add_argument("--out", type=at.out_dir(), default=None,
+                   help="folder for trajectory.parquet and result.json")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--timeout", type=_positive_float("--timeout"), default=900.0,
+                   help="s before the run is killed and reported as timeout")
     _gait_arg(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("tune", help="find a gait that walks and refine it to a periodic orbit")
-    p.add_argument("--engine", default="reference")
+    _engine_arg(p)
     _scenario_args(p)
-    p.add_argument("--contact", choices=("shared", "native"), default="shared")
-    p.add_argument("--seed", default=None,
+    _contact_arg(p)
+    p.add_argument("--seed", type=at.gait_file("--seed", seed=True), default=None,
                    help="a gait TOML to start from (e.g. the reference's); default: a random search")
-    p.add_argument("--candidates", type=int, default=2000, help="random starts of the search")
+    p.add_argument("--candidates", type=_positive_int("--candidates"), default=2000,
+                   help="random starts of the search")
     p.add_argument("--rng-seed", type=int, default=0)
-    p.add_argument("--engine-free", default=None, metavar="FIELDS",
+    p.add_argument("--engine-free", type=at.gait_fields("--engine-free"), default=None, metavar="FIELDS",
                    help="gait fields left free in the engine's own solve, e.g. T_step (lets a "
                         "fixed-step engine's time grid slide past a touchdown)")
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", type=at.out_file(), default=None,
                    help="gait TOML to write (default: the package's data/gaits/ file)")
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("export", help="write the biped as MJCF or URDF")
     p.add_argument("--format", choices=("mjcf", "urdf"), required=True)
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", type=at.out_file(), required=True, help="the file to write")
     _scenario_args(p)
     p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("compare", help="run every engine on the scenarios and tabulate")
-    p.add_argument("--engines", default=None, help="comma-separated (default: all available)")
-    p.add_argument("--scenarios", default="level,slope")
-    p.add_argument("--contact", default="shared,native")
-    p.add_argument("--duration", type=_positive_float("--duration"), default=None)
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", default="reports")
+    p.add_argument("--engines", type=at.engine_list("--engines"), default=None,
+                   help="comma-separated (default: all available)")
+    p.add_argument("--scenarios", type=at.name_list("--scenarios"), default="level,slope",
+                   help="comma-separated built-in names or TOML paths (default: %(default)s)")
+    _contacts_arg(p)
+    _time_args(p, dt=False)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field of every scenario (repeatable)")
+    p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
     p.add_argument("--csv", action="store_true", help="also write results.csv")
     _gait_arg(p)
     _parallel_args(p)
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("bench", help="harness vs bare-engine steps/s per engine and contact mode")
-    p.add_argument("--engines", default=None, help="comma-separated (default: all registered)")
-    p.add_argument("--contact", default="shared,native")
+    p.add_argument("--engines", type=at.engine_list("--engines"), default=None,
+                   help="comma-separated (default: all registered)")
+    _contacts_arg(p)
     p.add_argument("--steps", type=_positive_int("--steps"), default=20_000,
                    help="engine steps per timed run (default 20000 = 2 s at dt 1e-4)")
     p.add_argument("--reps", type=_positive_int("--reps"), default=3,
@@ -249,7 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweep", action="store_true",
                    help="also time a sweep of short trials with 1 and --workers workers")
     p.add_argument("--sweep-trials", type=_positive_int("--sweep-trials"), default=16)
-    p.add_argument("--sweep-engine", default="mujoco")
+    p.add_argument("--sweep-engine", type=at.engine("--sweep-engine"), default="mujoco",
+                   help="engine of the sweep timing (default: %(default)s)")
     p.add_argument("--sweep-duration", type=_positive_float("--sweep-duration"), default=3.0,
                    help="s of simulated time per sweep trial")
     p.add_argument("--workers", type=_positive_int("--workers"), default=2,
@@ -259,22 +373,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="the paper's step-length (Fig. 4) or slope (Fig. 7) sweep")
     p.add_argument("name", choices=("step-length", "slope"))
-    p.add_argument("--engine", default="reference")
-    p.add_argument("--points", type=int, default=9)
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--out", default="reports")
+    _engine_arg(p)
+    p.add_argument("--points", type=_positive_int("--points"), default=9,
+                   help="points of the sweep (default: %(default)s)")
+    _workers_arg(p)
+    p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("validate", help="reproduce a published result: the passive compass gait")
     p.add_argument("name", choices=("compass",))
-    p.add_argument("--engines", default=None, help="comma-separated (default: all)")
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--out", default="reports")
+    p.add_argument("--engines", type=at.engine_list("--engines"), default=None,
+                   help="comma-separated (default: all)")
+    _workers_arg(p)
+    p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")
-    p.add_argument("engine", help="registered name or package.module:Class")
-    p.add_argument("--contact", default="shared,native")
+    p.add_argument("engine", type=at.engine("engine"), help="registered name or package.module:Class")
+    _contacts_arg(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check_engine)
     return parser
@@ -282,15 +398,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
+        args = parser.parse_args(argv)
         return args.func(args)
-    except SpecError as err:
+    except BipedbenchError as err:  # bad input (SpecError, UsageError, UnknownEngine, ...)
         print(f"bipedbench: error: {err}", file=sys.stderr)
         return 2
-    except BipedbenchError as err:
-        print(f"bipedbench: error: {err}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        print("bipedbench: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -7,9 +7,11 @@ with ``--csv``), and per trial ``trials/<engine>-<scenario>-<contact>/`` with th
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -17,22 +19,32 @@ import pandas as pd
 from tqdm import tqdm
 
 import bipedbench
+from bipedbench.cache import load_determinism, load_trial, store_determinism, store_trial, transient
 from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.engines.registry import describe, entries, get_engine
-from bipedbench.errors import SpecError
+from bipedbench.errors import BipedbenchError, SpecError
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
-from bipedbench.scenarios.scenario import Scenario, load_scenario, resolve_scenario
+from bipedbench.reports.steps import DIVERGENCE_TOL, STEP_COLUMNS, divergence_step
+from bipedbench.scenarios.scenario import (
+    Scenario,
+    check_unique_names,
+    load_scenario,
+    read_gait_file,
+    resolve_scenario,
+)
 from bipedbench.spec import spec_hash
 from bipedbench.sweeps import stored_sweeps
-from bipedbench.trial import atomic_write, run_trial, save_trial, trajectory_digest
+from bipedbench.trial import atomic_write, run_trial, trajectory_digest
 
 DETERMINISM_S = 0.5  #: s, length of the two runs that measure each engine's determinism
 ID_COLUMNS = ["engine", "engine_version", "scenario", "contact", "dt", "spec_hash", "status"]
+STEP_ID_COLUMNS = ["engine", "scenario", "contact", "gait_source"]
 SUMMARY_COLUMNS = [
-    "engine", "scenario", "contact", "status", "steps", "step_period_s", "step_length_m",
-    "speed_mps", "double_support_fraction", "grf_peak1_bw", "grf_valley_bw", "grf_peak2_bw", "rtf",
+    "engine", "scenario", "contact", "status", "steps_total", "steps_steady", "step_period_s",
+    "step_length_m", "theta_td_rad", "double_support_fraction", "grf_impact_bw", "grf_loading_bw",
+    "grf_valley_bw", "grf_pushoff_bw", "rtf",
 ]
 
 
@@ -54,20 +66,20 @@ def trial_folder(out: Path, engine: str, scen: Scenario, contact: str) -> Path:
 def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
            duration: float | None, out: str, force: bool, gait: str = "auto",
            ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One trial in a worker: its result row and plot payload, from the cache when finished before."""
+    """One trial in a worker: its result row (with the trial's ``folder``) and plot payload, from
+    the cache when finished before."""
     scen = resolve_scenario(scenario_name, overrides, engine, contact, gait)
     if duration is not None:
         scen = scen.with_overrides({"duration": duration})
     folder = trial_folder(Path(out), engine, scen, contact)
-    done = folder / "result.json"
-    if done.exists() and (folder / "plots.json").exists() and not force:
-        row = json.loads(done.read_text())
-        return {**row, "cached": True}, json.loads((folder / "plots.json").read_text())
+    cached = None if force else load_trial(folder, {"scenario": scen.name, "contact": contact})
+    if cached is not None:
+        row, payload = cached
+        return {**row, "cached": True, "folder": str(folder)}, payload
     row, rec = run_trial(engine, scen, contact)
     payload = plot_payload(rec) if rec is not None else {}
-    atomic_write(folder / "plots.json", lambda p: p.write_text(json.dumps(payload)))
-    save_trial(folder, row, rec)  # result.json is written last: it marks the trial finished
-    return {**row, "cached": False}, payload
+    store_trial(folder, row, rec, payload)  # not when it failed of a transient cause
+    return {**row, "cached": False, "folder": str(folder)}, payload
 
 
 def _determinism(engine: str, contact: str, out: str, force: bool) -> dict[str, Any]:
@@ -75,10 +87,12 @@ def _determinism(engine: str, contact: str, out: str, force: bool) -> dict[str, 
     with the trials: the key covers the engine's version)."""
     scen = load_scenario("level").with_overrides({"duration": DETERMINISM_S})
     path = trial_folder(Path(out), engine, scen, contact).with_suffix(".determinism.json")
-    if path.exists() and not force:
-        return json.loads(path.read_text())
+    cached = None if force else load_determinism(path)
+    if cached is not None:
+        return cached
     result = _measure_determinism(engine, contact, scen)
-    atomic_write(path, lambda p: p.write_text(json.dumps(result)))
+    if not result.pop("transient", False):  # out of memory, an OS error: measure again next time
+        store_determinism(path, result)
     return result
 
 
@@ -86,9 +100,9 @@ def _measure_determinism(engine: str, contact: str, scen: Scenario) -> dict[str,
     digests = []
     for _ in range(2):
         row, rec = run_trial(engine, scen, contact)
-        if rec is None:
+        if rec is None or transient(row):
             return {"engine": engine, "contact": contact, "identical": None,
-                    "detail": row.get("reason")}
+                    "detail": row.get("reason"), "transient": transient(row)}
         digests.append(trajectory_digest(rec))
     return {"engine": engine, "contact": contact, "identical": digests[0] == digests[1],
             "detail": f"two {DETERMINISM_S:g} s runs; sha256 {digests[0][:12]}"
@@ -102,9 +116,109 @@ def tidy(rows: list[dict[str, Any]]) -> pd.DataFrame:
         if col not in wide:
             wide[col] = None
     metric_cols = [c for c in wide.columns if c not in [*ID_COLUMNS, "reason", "duration"]]
+    if not metric_cols:  # no trial gave a metric: still one row per trial, with its status
+        return wide[[*ID_COLUMNS, "reason"]].assign(metric=None, value=float("nan"))
     long = wide.melt(id_vars=[*ID_COLUMNS, "reason"], value_vars=metric_cols, var_name="metric")
     long["value"] = pd.to_numeric(long["value"], errors="coerce")
     return long
+
+
+def all_steps(folders: list[Path]) -> pd.DataFrame:
+    """Every trial's step table, one row per trial × step, with the trial's id columns."""
+    tables = []
+    for folder in folders:
+        path, result = folder / "steps.parquet", folder / "result.json"
+        if not (path.is_file() and result.is_file()):
+            continue
+        row = json.loads(result.read_text(encoding="utf-8"))
+        ids = {col: row.get(col) for col in STEP_ID_COLUMNS}
+        tables.append(pd.read_parquet(path).assign(**ids)[[*STEP_ID_COLUMNS, *STEP_COLUMNS]])
+    return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(
+        columns=[*STEP_ID_COLUMNS, *STEP_COLUMNS])
+
+
+@contextlib.contextmanager
+def _writing(path: Path, kept: str = "") -> Iterator[None]:
+    """An OS error while writing ``path`` becomes one line naming it (and what is kept)."""
+    try:
+        yield
+    except OSError as err:
+        raise BipedbenchError(f"cannot write {path}: {err.strerror or err}{kept}") from err
+
+
+def _broken_section(path: Path, title: str, why: str) -> dict[str, Any]:
+    """A report section that says an optional input could not be used, and why."""
+    return {"id": f"broken-{path.stem}", "title": f"{title} (broken)", "header": [], "rows": [],
+            "note": f"{path} could not be read, so it is not shown: {why}"}
+
+
+def _compass_section(out: Path) -> list[dict[str, Any]]:
+    """The compass validation written by `bipedbench validate compass`, if any (broken: a note)."""
+    path = out / "compass.json"
+    if not path.exists():
+        return []
+    from bipedbench.validation.compass import compass_report_section
+
+    try:
+        return [compass_report_section(path)]
+    except Exception as err:  # noqa: BLE001 - a broken optional input is a note in the report
+        return [_broken_section(path, "Validation: the passive compass gait",
+                                f"{type(err).__name__}: {err}")]
+
+
+def _same_gait_section(rows: list[dict[str, Any]], payloads: dict[str, dict[str, Any]]
+                       ) -> dict[str, Any]:
+    """Every engine from the reference's gait: the step at which each leaves the reference.
+
+    Sets each row's ``divergence_step`` (None: it never left it by ``DIVERGENCE_TOL``)."""
+    refs = {r["scenario"]: payloads.get(trial_key(r), {}).get("steps", {}).get("section", [])
+            for r in rows if r.get("engine") == "reference"}
+    table = []
+    for row in rows:
+        if row.get("engine") == "reference" or row.get("scenario") not in refs:
+            continue
+        mine = payloads.get(trial_key(row), {}).get("steps", {}).get("section", [])
+        ref = refs[row["scenario"]]
+        row["divergence_step"] = divergence_step(mine, ref) if mine and ref else None
+        shown = row["divergence_step"] if row["divergence_step"] is not None else (
+            f"none in {min(len(mine), len(ref))} common steps")
+        table.append([row["engine"], row["scenario"], row["contact"], shown,
+                      row.get("steps_total"), row.get("status")])
+    return {"id": "same-gait", "title": "Same gait, every engine",
+            "note": "Every engine started from the reference's stored gait and periodic-orbit "
+                    "start. Divergence step: the first step whose section state (h, φ0, φ1, ẋ, ż, "
+                    f"φ̇0, φ̇1) is more than {DIVERGENCE_TOL:g} (m, rad, m/s, rad/s) from the "
+                    "reference's at the same step. The orbits are unstable, so every run leaves "
+                    "the reference eventually: how soon measures how closely the engine "
+                    "integrates the same equations.",
+            "header": ["engine", "scenario", "contact", "divergence step", "steps", "status"],
+            "rows": table}
+
+
+def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each trial's own stored periodic orbit (where its gait came from a tuned gait file)."""
+    from bipedbench.tuning.tune import gaits_dir
+
+    table = []
+    for row in rows:
+        path = gaits_dir() / str(row.get("gait_source") or "").partition(" ")[0]
+        if not path.is_file() or path.suffix != ".toml":
+            continue
+        try:
+            data = read_gait_file(path)
+        except BipedbenchError:
+            continue
+        orbit, gait = data.get("orbit", {}), data.get("gait", {})
+        table.append([row["engine"], row["scenario"], row["contact"], path.name,
+                      gait.get("T_step"), orbit.get("residual"), orbit.get("max_multiplier"),
+                      "yes" if orbit.get("stable") else "no", orbit.get("steps_walked")])
+    return {"id": "orbits", "title": "Each trial's periodic orbit",
+            "note": "The stored periodic orbit each trial started on (bipedbench tune): its "
+                    "clock period T_step (s), shooting residual, largest |Floquet multiplier| "
+                    "(stable when < 1) and the steps it walked when it was tuned.",
+            "header": ["engine", "scenario", "contact", "gait file", "T_step s", "residual",
+                       "max |multiplier|", "stable", "steps walked"],
+            "rows": table}
 
 
 def compare(
@@ -132,6 +246,7 @@ def compare(
             if not (e == "reference" and c != "shared")]
     for s in scen_names:
         load_scenario(s, overrides)  # validate every input before anything runs
+    check_unique_names(scen_names, overrides)  # one trial name per scenario
     for e, s, c in jobs:
         resolve_scenario(s, overrides, e, c, gait)  # and every gait file it will use
     rows: list[dict[str, Any]] = []
@@ -139,10 +254,12 @@ def compare(
     workers = workers or default_workers()
     tasks = [(e, s, overrides, c, duration, str(out), force, gait) for e, s, c in jobs]
     outcomes = run_tasks(_trial, tasks, workers, timeout, executor, scheduler)
+    folders: list[Path] = []
     for index, status, value in tqdm(outcomes, total=len(tasks), desc="compare", unit="trial"):
         e, s, c = jobs[index]
         if status == "ok":
             row, payload = value
+            folders.append(Path(row.pop("folder")))
         else:  # the worker crashed, hung or raised: the fault is the result
             row = {"engine": e, "scenario": s, "contact": c, "status": status, "reason": value}
             payload = {}
@@ -163,9 +280,14 @@ def compare(
     rows.sort(key=lambda r: (str(r.get("scenario")), r.get("engine") != "reference",
                              str(r.get("engine")), str(r.get("contact"))))
     wide = pd.DataFrame(rows)
-    atomic_write(out / "results.parquet", lambda p: tidy(rows).to_parquet(p, index=False))
+    with _writing(out / "results.parquet"):
+        atomic_write(out / "results.parquet", lambda p: tidy(rows).to_parquet(p, index=False))
+    steps = all_steps(folders)
+    with _writing(out / "steps.parquet"):
+        atomic_write(out / "steps.parquet", lambda p: steps.to_parquet(p, index=False))
     if csv:
-        atomic_write(out / "results.csv", lambda p: wide.to_csv(p, index=False))
+        with _writing(out / "results.csv"):
+            atomic_write(out / "results.csv", lambda p: wide.to_csv(p, index=False))
     settings = {
         "engines": [i for i in infos.values() if i["available"]],
         "scenarios": ", ".join(scen_names), "contact modes": ", ".join(modes),
@@ -182,13 +304,13 @@ def compare(
                   {True: "yes", False: "NO", None: "not measured"}[d["identical"]], d["detail"]]
                  for d in determinism],
     }
-    sections = [det_section]
-    if (out / "compass.json").exists():  # written by `bipedbench validate compass`
-        from bipedbench.validation.compass import compass_report_section
-
-        sections.append(compass_report_section(out / "compass.json"))
-    report = write_report(out, rows, payloads, settings, extra_sections=sections,
-                          sweeps=stored_sweeps(out))
+    sweeps, broken = stored_sweeps(out)
+    sections = [*([_same_gait_section(rows, payloads)] if gait == "reference" else []),
+                _orbits_section(rows), det_section, *_compass_section(out),
+                *(_broken_section(p, f"Sweep {p.stem}", why) for p, why in broken.items())]
+    with _writing(out / "index.html", "; the results tables are written"):
+        report = write_report(out, rows, payloads, settings, extra_sections=sections,
+                              sweeps=sweeps)
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
     with pd.option_context("display.width", 220, "display.max_columns", 30):
         print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
+import stat
 import tomllib
 import typing
 from collections.abc import Callable, Mapping
@@ -18,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from bipedbench.errors import SpecError
+from bipedbench.errors import NO_VALUE, SpecError
 
 T = TypeVar("T")
 
@@ -76,7 +78,8 @@ def vector(length: int, doc: str = "") -> Any:
     return field(default=(), metadata={"length": length, "doc": doc})
 
 
-def _check_value(path: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
+def check_value(path: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
+    """``value`` for the field at dotted ``path`` of type ``tp``, checked by the rule in ``meta``."""
     if typing.get_origin(tp) is tuple:
         if not isinstance(value, (list, tuple)):
             raise SpecError(path, value, f"must be a list of {meta['length']} numbers")
@@ -122,11 +125,11 @@ def _check_value(path: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any
 
 
 def unknown_key_error(path: str, key: str, known: list[str]) -> SpecError:
-    """The error for a key no field has, with the closest known names."""
+    """The error for a key no field has: the dotted key, the valid names and the closest one."""
     full = f"{path}.{key}" if path else key
     close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
-    hint = f"; did you mean '{close[0]}'?" if close else f"; known: {', '.join(known)}"
-    return SpecError(full, key, f"unknown key{hint}")
+    hint = f"; did you mean '{close[0]}'?" if close else ""
+    return SpecError(full, NO_VALUE, f"unknown key (valid: {', '.join(known)}){hint}")
 
 
 def build(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
@@ -141,7 +144,7 @@ def build(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
         if key not in fields:
             raise unknown_key_error(path, str(key), sorted(fields))
         sub = f"{path}.{key}" if path else key
-        kwargs[key] = _check_value(sub, value, hints[key], fields[key].metadata)
+        kwargs[key] = check_value(sub, value, hints[key], fields[key].metadata)
     try:
         return cls(**kwargs)
     except SpecError as err:
@@ -172,7 +175,7 @@ def replace_path(obj: T, dotted: str, value: Any, path: str = "") -> T:
         meta = next(f.metadata for f in dataclasses.fields(obj) if f.name == head)  # type: ignore[arg-type]
         if dataclasses.is_dataclass(current):
             raise SpecError(sub, value, "is a table; set one of its fields")
-        new = _check_value(sub, value, hints[head], meta)
+        new = check_value(sub, value, hints[head], meta)
     data = {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}  # type: ignore[arg-type]
     data[head] = new
     try:
@@ -190,25 +193,76 @@ def parse_override(text: str) -> tuple[str, Any]:
     if not sep or not key:
         raise SpecError("--set", text, "must be key=value, e.g. gait.v0=0.6")
     raw = raw.strip()
+    if toml_nesting(raw) > MAX_NESTING:
+        raise SpecError(key, NO_VALUE, f"value nested deeper than {MAX_NESTING} levels")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         value = raw
     if isinstance(value, float) and not math.isfinite(value):
         raise SpecError(key, value, "must be a finite number")
     return key, value
 
 
-def load_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file; a syntax error becomes a one-line SpecError naming the file."""
+MAX_FILE_BYTES = 1 << 20  #: the largest input file read (scenarios and gaits are a few kB)
+MAX_NESTING = 16  #: the deepest TOML nesting accepted (scenarios nest 2 levels)
+_TOML_STRING = re.compile(r'"""[\s\S]*?"""|\'\'\'[\s\S]*?\'\'\'|"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'')
+
+
+def toml_nesting(text: str) -> int:
+    """An upper bound of the nesting depth of TOML ``text`` (brackets, braces and dotted keys),
+    counted without parsing, so that a hostile file is refused before the parser recurses."""
+    depth = deepest = 0
+    for line in _TOML_STRING.sub('""', text).splitlines():
+        line = line.split("#", 1)[0]
+        is_header = depth == 0 and line.lstrip().startswith("[")
+        head = line.split("=", 1)[0] if "=" in line else line if is_header else ""
+        deepest = max(deepest, depth + head.count(".") + 1)
+        for char in line:
+            if char in "[{":
+                depth += 1
+                deepest = max(deepest, depth)
+            elif char in "]}":
+                depth = max(0, depth - 1)
+    return deepest
+
+
+def read_input_file(path: Path, what: str = "file") -> str:
+    """The UTF-8 text of a regular input file of at most :data:`MAX_FILE_BYTES`, else a
+    one-line SpecError naming ``what`` (e.g. ``--gait``) and the file."""
     try:
-        text = path.read_text(encoding="utf-8")
+        info = path.stat()
     except OSError as err:
-        raise SpecError("file", str(path), f"cannot be read ({err.strerror})") from None
+        raise SpecError(what, str(path), f"cannot be read ({err.strerror})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise SpecError(what, str(path), "is a directory, not a file")
+    if not stat.S_ISREG(info.st_mode):
+        raise SpecError(what, str(path), "is not a regular file")
+    if info.st_size > MAX_FILE_BYTES:
+        raise SpecError(what, str(path), f"is larger than {MAX_FILE_BYTES >> 20} MiB")
+    try:
+        with path.open("rb") as handle:
+            data = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as err:
+        raise SpecError(what, str(path), f"cannot be read ({err.strerror})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise SpecError(what, str(path), f"is larger than {MAX_FILE_BYTES >> 20} MiB")
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError:
-        raise SpecError("file", str(path), "is not UTF-8 text") from None
+        raise SpecError(what, str(path), "is not UTF-8 text") from None
+
+
+def load_toml(path: Path, what: str = "file") -> dict[str, Any]:
+    """Read a TOML input file (bounded, see :func:`read_input_file`); bad TOML becomes a
+    one-line SpecError naming the file."""
+    text = read_input_file(path, what)
+    if toml_nesting(text) > MAX_NESTING:
+        raise SpecError(what, str(path), f"TOML nested deeper than {MAX_NESTING} levels")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         msg = str(err).splitlines()[0]
-        raise SpecError("toml", path.name, f"invalid TOML ({msg})", source=str(path)) from None
+        raise SpecError(what, str(path), f"invalid TOML ({msg})") from None
+    except RecursionError:
+        raise SpecError(what, str(path), "TOML nested too deeply") from None

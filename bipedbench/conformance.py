@@ -323,34 +323,47 @@ def run_check(cls: type, check: str, mode: str) -> list[CheckResult]:
                             f"{type(err).__name__}: {err}") for n in names]
 
 
-def run_suite(cls: type, contacts: tuple[str, ...] = ("shared", "native")) -> list[CheckResult]:
+def run_suite(cls: type, contacts: tuple[str, ...] = ("shared", "native"),
+              on_result=None) -> list[CheckResult]:
+    """Every check of the suite on ``cls``; ``on_result(result)`` is called as each one ends."""
     out: list[CheckResult] = []
     for check, (_, modes, _) in CHECKS.items():
         for mode in modes:
             if mode in contacts or mode == "off":
-                out.extend(run_check(cls, check, mode))
+                for result in run_check(cls, check, mode):
+                    out.append(result)
+                    if on_result is not None:
+                        on_result(result)
     return out
 
 
-def format_table(results: list[CheckResult]) -> str:
-    lines = [f"{'check':<22} {'contact':<7} {'measured':>11} {'tolerance':>11} {'unit':<4} status"]
-    for r in results:
-        meas = "-" if r.measured is None else f"{r.measured:.3e}"
-        lines.append(f"{r.check:<22} {r.contact:<7} {meas:>11} {r.tolerance:>11.3e} {r.unit:<4} "
-                     f"{r.status}{'  ' + r.detail if r.detail else ''}")
-    return "\n".join(lines)
+TABLE_HEADER = f"{'check':<22} {'contact':<7} {'measured':>11} {'tolerance':>11} {'unit':<4} status"
+
+
+def format_row(r: CheckResult) -> str:
+    meas = "-" if r.measured is None else f"{r.measured:.3e}"
+    return (f"{r.check:<22} {r.contact:<7} {meas:>11} {r.tolerance:>11.3e} {r.unit:<4} "
+            f"{r.status}{'  ' + r.detail if r.detail else ''}")
+
+
+def summary_line(results: list[CheckResult]) -> str:
+    """``N passed, N unsupported, N failed`` (errors count as failed)."""
+    count = {s: sum(r.status == s for r in results) for s in ("pass", "unsupported")}
+    failed = len(results) - count["pass"] - count["unsupported"]
+    return f"{count['pass']} passed, {count['unsupported']} unsupported, {failed} failed"
 
 
 def check_engine(name: str, contacts: str = "shared,native", as_json: bool = False) -> int:
-    """CLI entry: print the suite's table; exit status 0 only if every supported check passed."""
+    """CLI entry: print each check's row as it ends, then the counts; exit status 0 only if
+    every supported check passed."""
     cls = get_engine(name)
-    results = run_suite(cls, tuple(contacts.split(",")))
+    if not as_json:
+        print(f"conformance of {cls.name} ({cls.engine_version()})")
+        print(TABLE_HEADER, flush=True)
+    results = run_suite(cls, tuple(contacts.split(",")),
+                        None if as_json else lambda r: print(format_row(r), flush=True))
     if as_json:
         print(json.dumps([asdict(r) for r in results], indent=2))
     else:
-        print(f"conformance of {cls.name} ({cls.engine_version()})")
-        print(format_table(results))
-    bad = [r for r in results if r.status in ("fail", "error")]
-    if not as_json:
-        print(f"{len(results) - len(bad)} passed or unsupported, {len(bad)} failed")
-    return 0 if not bad else 1
+        print(summary_line(results))
+    return 0 if all(r.status in ("pass", "unsupported") for r in results) else 1

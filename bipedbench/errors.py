@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+#: the ``value`` of a :class:`SpecError` that names no value (e.g. an unknown key: the key is the field)
+NO_VALUE = object()
+
 
 class BipedbenchError(Exception):
     """Base class of every error bipedbench raises on purpose."""
@@ -10,7 +13,8 @@ class BipedbenchError(Exception):
 class SpecError(BipedbenchError, ValueError):
     """A spec, scenario, gait or override value that breaks a rule.
 
-    The message is one line: ``[source: ]field = value: rule``.
+    The message is one line: ``[source: ]field = value: rule``, or ``[source: ]field: rule``
+    when ``value`` is :data:`NO_VALUE`.
     """
 
     def __init__(self, field: str, value: object, rule: str, source: str | None = None):
@@ -19,7 +23,8 @@ class SpecError(BipedbenchError, ValueError):
         self.rule = rule
         self.source = source
         prefix = f"{source}: " if source else ""
-        super().__init__(f"{prefix}{field} = {value!r}: {rule}")
+        shown = "" if value is NO_VALUE else f" = {value!r}"
+        super().__init__(f"{prefix}{field}{shown}: {rule}")
 
     def with_source(self, source: str) -> SpecError:
         """The same error, attributed to a file or command-line source."""

@@ -171,6 +171,26 @@ class ContactParams:
                          "foot out of contact may touch down only once it is ahead of the other "
                          "foot along the ground (the compass gait's scuffing treatment)"},
     )
+    law: str = field(
+        default="kelvin-voigt",
+        metadata={"choices": ("kelvin-voigt", "hunt-crossley"),
+                  "doc": "normal law: kelvin-voigt F_n = max(0, k·δ − c·v_n); hunt-crossley "
+                         "F_n = max(0, k·δ·(1 + d·δ̇)), δ̇ = −v_n (no force jump at touchdown; "
+                         "c is then unused)"},
+    )
+    d: float = num(100.0, nonnegative(1e4, "s/m"),
+                   "s/m, Hunt–Crossley dissipation (law = hunt-crossley): restitution ≈ 1/(d·v) "
+                   "for d·v ≫ 1, 0.05 at the walk's 0.2 m/s touchdown")
+    friction: str = field(
+        default="explicit",
+        metadata={"choices": ("explicit", "implicit"),
+                  "doc": "how a fixed-step engine evaluates tanh(v_t/v_eps): explicit at the "
+                         "start of the step (the stored orbits' setting; chatters when "
+                         "μ·F_n·dt/(m_eff·v_eps) > 2), implicit at the slip velocity the step "
+                         "ends with (through the foot's effective tangential mass and the other "
+                         "forces' velocity change of the step before; stable for any dt); the "
+                         "reference solves the continuous law either way"},
+    )
 
 
 def spec_hash(*parts: object) -> str:

@@ -28,8 +28,7 @@ from typing import Any
 import numpy as np
 
 from bipedbench.parallel import run_tasks
-from bipedbench.reports.metrics import CONTACT_THRESHOLD_BW, normal_grf
-from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.driver import CONTACT_THRESHOLD_BW, run
 from bipedbench.scenarios.scenario import Initial, load_scenario, with_tuned_gait
 from bipedbench.spec import BipedSpec
 from bipedbench.state import PHI1
@@ -59,7 +58,8 @@ def _step_length_point(engine: str, scale: float) -> dict[str, Any]:
                    initial=Initial(),
                    gait_source=f"{base.gait_source}, T_step, v0, v_sw x{scale:.3f}")
     rec = run(engine, scen, "shared", stop_on_fall=False, record_dt=1e-4)
-    fn = normal_grf(rec)[:, 1]
+    nx, nz = scen.ground.normal
+    fn = rec.grf[:, 1, 0] * nx + rec.grf[:, 1, 1] * nz
     on = np.flatnonzero(fn > CONTACT_THRESHOLD_BW * scen.body.body_weight)
     row: dict[str, Any] = {"engine": engine, "T_step": gait.T_step, "T_scale": scale}
     rate = rec.qd[:, PHI1]
@@ -120,9 +120,24 @@ def _tuned_slope_points() -> list[dict[str, Any]]:
     return sorted(rows, key=lambda r: (r["engine"], r["slope"]))
 
 
+def _check_sweep_args(points: int, workers: int | None, out: Path | None) -> None:
+    """Refuse a sweep of no points, no workers or an unwritable ``out`` before it runs."""
+    from bipedbench.errors import SpecError
+
+    if isinstance(points, bool) or not isinstance(points, int) or points < 1:
+        raise SpecError("points", points, "must be an integer >= 1")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise SpecError("workers", workers, "must be an integer >= 1")
+    if out is not None:
+        from bipedbench.outputs import check_out_dir
+
+        check_out_dir(out, "out")
+
+
 def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: int | None = None,
               out: Path | None = None) -> dict[str, Any]:
     """Run one sweep; returns (and writes to ``out/sweeps/NAME.json``) its plot-ready table."""
+    _check_sweep_args(points, workers, out)
     if name == "step-length":
         xs = np.linspace(0.8, 1.3, points)
         tasks = [(engine, float(x)) for x in xs]
@@ -150,10 +165,26 @@ def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: in
     return result
 
 
-def stored_sweeps(out: Path) -> dict[str, Any]:
-    """The sweeps written under ``out/sweeps`` by earlier ``bipedbench sweep`` runs."""
-    found = {}
+def _stored_sweep(path: Path) -> dict[str, Any]:
+    """One sweep file, checked for what the report plots (raises OSError, ValueError)."""
+    data = json.loads(path.read_text(encoding="utf-8"))
+    if not (isinstance(data, dict) and isinstance(data.get("name"), str)
+            and isinstance(data.get("x"), str) and isinstance(data.get("y"), list)
+            and all(isinstance(y, str) for y in data["y"]) and isinstance(data.get("rows"), list)
+            and all(isinstance(r, dict) for r in data["rows"])):
+        raise ValueError("not a sweep: needs name, x, y (names) and rows (objects)")
+    return data
+
+
+def stored_sweeps(out: Path) -> tuple[dict[str, Any], dict[Path, str]]:
+    """The sweeps written under ``out/sweeps`` by earlier ``bipedbench sweep`` runs, and why
+    each file there that is not a readable sweep could not be used."""
+    found, broken = {}, {}
     for path in sorted((Path(out) / "sweeps").glob("*.json")):
-        data = json.loads(path.read_text())
+        try:
+            data = _stored_sweep(path)
+        except (OSError, ValueError) as err:
+            broken[path] = f"{type(err).__name__}: {err}"
+            continue
         found[data["name"]] = data
-    return found
+    return found, broken

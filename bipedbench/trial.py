@@ -16,7 +16,7 @@ from bipedbench.config import to_dict
 from bipedbench.engines.base import mode_capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import EngineUnavailable
-from bipedbench.reports.metrics import compute_metrics, trajectory_frame
+from bipedbench.reports.metrics import analyze, compute_metrics, trajectory_frame
 from bipedbench.scenarios.driver import Recording, run
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import spec_hash
@@ -79,6 +79,17 @@ def run_trial(
     return result_row(rec, compute_metrics(rec)), rec
 
 
+#: the files of a trial folder (``run --out``, the compare cache), result.json first: it marks
+#: a trial finished
+TRIAL_FILES = ("result.json", "trajectory.parquet", "scenario.json", "steps.parquet", "plots.json")
+
+
+def clear_trial_files(out: Path) -> None:
+    """Remove a previous trial's files from ``out``, so that none is left beside a new one."""
+    for name in TRIAL_FILES:
+        (out / name).unlink(missing_ok=True)
+
+
 def atomic_write(path: Path, write) -> None:
     """Write through a temporary file in the same folder, then rename over ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -94,11 +105,14 @@ def atomic_write(path: Path, write) -> None:
 
 
 def save_trial(out: Path, row: dict[str, Any], rec: Recording | None) -> None:
-    """``out/trajectory.parquet``, ``out/result.json`` and the resolved ``out/scenario.json``."""
+    """``out/trajectory.parquet``, ``out/steps.parquet`` (one row per step), ``out/result.json``
+    and the resolved ``out/scenario.json``."""
     out.mkdir(parents=True, exist_ok=True)
     if rec is not None:
         frame = trajectory_frame(rec)
         atomic_write(out / "trajectory.parquet", lambda p: frame.to_parquet(p, index=False))
+        steps = analyze(rec)[1]
+        atomic_write(out / "steps.parquet", lambda p: steps.to_parquet(p, index=False))
         atomic_write(out / "scenario.json",
                      lambda p: p.write_text(json.dumps(to_dict(rec.scenario), indent=2)))
     atomic_write(out / "result.json", lambda p: p.write_text(json.dumps(row, indent=2)))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import faulthandler
 import os
+import signal
+import sys
 import time
 
 import numpy as np
@@ -58,3 +60,54 @@ class NaNEngine(_Stepped):
         if self.steps > 30:
             q[1] = np.nan
         return q, qd
+
+
+class ExitEngine(_Stepped):
+    """Calls sys.exit(0) in a step, as an adapter's own assertion helper might."""
+
+    name = "faulty-exit"
+
+    def fault(self) -> None:
+        if self.steps > 5:
+            sys.exit(0)
+
+
+class MemoryEngine(_Stepped):
+    """Runs out of memory (a transient fault: not to be cached)."""
+
+    name = "faulty-memory"
+
+    def fault(self) -> None:
+        if self.steps > 5:
+            raise MemoryError("cannot allocate 1 GiB")
+
+
+class NoCapabilitiesEngine(ReferenceEngine):
+    """Declares its capabilities as None."""
+
+    name = "faulty-capabilities"
+    capabilities = None  # type: ignore[assignment]
+
+
+class VersionEngine(ReferenceEngine):
+    """Cannot say its version."""
+
+    name = "faulty-version"
+
+    @classmethod
+    def engine_version(cls) -> str:
+        raise RuntimeError("no version file")
+
+
+def __getattr__(name: str):
+    """``HangAtImport`` and ``CrashAtImport``: a plugin that hangs or segfaults while it loads.
+
+    Loading an entry point is importing its module and fetching the class: these two do their
+    harm at that fetch, so that this module itself stays importable.
+    """
+    if name == "HangAtImport":
+        time.sleep(3600)
+    if name == "CrashAtImport":
+        faulthandler.disable()
+        os.kill(os.getpid(), signal.SIGSEGV)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

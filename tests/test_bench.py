@@ -60,8 +60,7 @@ def test_bench_table_says_n_a(capsys):
 
 
 def test_bench_rejects_bad_steps(capsys):
-    with pytest.raises(SystemExit):
-        main(["bench", "--steps", "0"])
+    assert main(["bench", "--steps", "0"]) == 2
     assert "--steps" in capsys.readouterr().err
 
 

@@ -8,9 +8,10 @@ import pytest
 from bipedbench.cli import main
 
 RUN_KEYS = {
-    "engine", "engine_version", "scenario", "contact", "dt", "duration", "status", "steps",
-    "steps_before_fall", "step_period_s", "step_length_m", "speed_mps", "duty_factor",
-    "double_support_fraction", "theta_td_rad", "grf_peak1_bw", "grf_valley_bw", "grf_peak2_bw",
+    "engine", "engine_version", "scenario", "contact", "dt", "duration", "status", "steps_total",
+    "steps_steady", "steps_before_fall", "fall_time_s", "step_period_s", "step_length_m", "speed_mps",
+    "duty_factor", "double_support_fraction", "theta_td_rad", "grf_impact_bw", "grf_loading_bw",
+    "grf_valley_bw", "grf_pushoff_bw",
     "rtf", "wall_s",
 }
 
@@ -35,6 +36,11 @@ def test_run_json_and_trajectory(tmp_path, capsys):
         (["run", "--engine", "mujco"], "did you mean 'mujoco'"),
         (["run", "--scenario", "levle"], "did you mean 'level'"),
         (["run", "--set", "ground.slope=2.0"], "ground.slope = 2.0: must be within ±0.5 rad"),
+        (["run", "--set", "gait.vv0=1"], "--set: gait.vv0: unknown key (valid: A, T_step, knee"),
+        (["run", "--contact", "shraed"], "--contact: invalid choice: 'shraed'"),
+        (["bench", "--contact", "shared,bogus"], "--contact = 'bogus': must be one of shared, native"),
+        (["run", "--duration", "-1"], "--duration = -1.0: must be a finite number in (0, 3600] s"),
+        (["sweep", "slope", "--points", "0"], "--points = '0': must be an integer >= 1"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(argv, needle, capsys):

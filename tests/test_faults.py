@@ -15,8 +15,8 @@ import pandas as pd
 from bipedbench.compare import compare
 
 FAULTY = [f"tests.faulty_engines:{c}" for c in ("AbortEngine", "HangEngine", "NaNEngine")]
-REAL_COLUMNS = ["engine", "scenario", "contact", "status", "steps", "step_length_m",
-                "grf_peak1_bw", "work_positive_j"]
+REAL_COLUMNS = ["engine", "scenario", "contact", "status", "steps_total", "step_length_m",
+                "grf_impact_bw", "work_positive_j"]
 
 
 def _wide(out: Path) -> pd.DataFrame:
@@ -41,9 +41,10 @@ def test_faulty_engines_are_reported_and_cost_nothing_else(tmp_path):
     real_b = b[b.engine == "reference"][REAL_COLUMNS].reset_index(drop=True)
     pd.testing.assert_frame_equal(real_a, real_b, check_dtype=False)
     html = (with_faults / "index.html").read_text()
-    for name in [*FAULTY[:2], "faulty-nan"]:
-        assert name in html
-    assert "Faults and skipped trials" in html
+    trials = html[html.index('id="trials-table"'):]
+    trials = trials[:trials.index("</table>")]
+    for name, shown in [(FAULTY[0], "failed"), (FAULTY[1], "timeout"), ("faulty-nan", "diverged")]:
+        assert f'data-key="{name}/' in trials and f'data-status="{shown}"' in trials
 
 
 def test_killed_compare_resumes_without_recomputing(tmp_path):

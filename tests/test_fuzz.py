@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from bipedbench.cli import main
 from bipedbench.errors import SpecError
-from bipedbench.scenarios.scenario import Scenario, load_scenario
+from bipedbench.outputs import check_out_dir, check_out_file
+from bipedbench.scenarios.scenario import Scenario, load_scenario, with_tuned_gait
 
 FUZZ = settings(max_examples=400, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -41,9 +42,10 @@ wrong_types = st.one_of(
 
 
 def _assert_contract(err: SpecError, field: str | None = None) -> None:
+    """One line ``[source: ]field[ = value]: rule``, naming ``field`` when given."""
     msg = str(err)
     assert "\n" not in msg
-    assert ": " in msg and " = " in msg
+    assert err.rule and msg.endswith(err.rule) and ": " in msg
     if field is not None:
         assert field in msg
 
@@ -130,3 +132,109 @@ def test_cli_exit_status_2_and_one_line(field, value):
     assert code == 2
     lines = err.getvalue().strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("bipedbench: error:") and field in lines[0]
+
+
+# --- gait files, nested TOML, output paths ---------------------------------------------------
+toml_scalars = st.one_of(
+    st.floats(allow_nan=False, width=32).map(repr), st.integers(-10, 10).map(str),
+    st.sampled_from(["true", '"x"', "nan", "inf", "-1e-12", "1e300", "[]", "[1, 2]", "{a = 1}"]),
+)
+GAIT_KEYS = ["v0", "T_step", "A", "knee", "vv0"]
+ORBIT_KEYS = ["dt", "q0", "qd0", "engine", "section", "residual"]
+
+
+@st.composite
+def gait_files(draw) -> str:
+    """Gait-file texts: some tables missing, mistyped or holding bad values."""
+    lines = []
+    for table, keys in (("gait", GAIT_KEYS), ("contact", ["k", "mu"]), ("ground", ["slope"]),
+                        ("orbit", ORBIT_KEYS)):
+        shape = draw(st.sampled_from(["table", "table", "absent", "scalar"]))
+        if shape == "scalar":
+            lines.insert(0, f"{table} = {draw(toml_scalars)}")
+        elif shape == "table":
+            lines.append(f"[{table}]")
+            for key in draw(st.lists(st.sampled_from(keys), unique=True, max_size=3)):
+                value = draw(st.one_of(toml_scalars, st.lists(toml_scalars, max_size=9).map(
+                    lambda v: "[" + ", ".join(v) + "]")))
+                lines.append(f"{key} = {value}")
+    return "\n".join(lines) + "\n"
+
+
+def _valid_toml(text: str) -> bool:
+    try:
+        tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return False
+    return True
+
+
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(text=gait_files(), engine=st.sampled_from(["reference", "mujoco"]))
+def test_gait_files_apply_or_name_their_field(tmp_path_factory, text, engine):
+    path = tmp_path_factory.mktemp("gait") / "g.toml"
+    path.write_text(text)
+    try:
+        scen = with_tuned_gait(load_scenario("level"), engine, "shared", str(path))
+    except SpecError as err:
+        _assert_contract(err)
+        return
+    assert _valid_toml(text) and isinstance(scen, Scenario) and scen.gait_source == "g.toml"
+
+
+nested = st.tuples(st.sampled_from(["[]", "{}", "."]), st.integers(1, 3000))
+
+
+def _nested_text(kind: str, depth: int) -> str:
+    """``depth`` levels of arrays, inline tables or dotted keys."""
+    if kind == ".":
+        return "a" + ".a" * depth + " = 1"
+    if kind == "[]":
+        return "v = " + "[" * depth + "1" + "]" * depth
+    return "v = " + "{w = " * depth + "1" + "}" * depth
+
+
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(shape=nested, where=st.sampled_from(["file", "set"]))
+def test_nested_toml_is_one_line(tmp_path_factory, shape, where):
+    kind, depth = shape
+    text = _nested_text(kind, depth)
+    try:
+        if where == "file":
+            path = tmp_path_factory.mktemp("deep") / "s.toml"
+            path.write_text(text)
+            load_scenario(path)
+        else:
+            load_scenario("level", ["gait." + text.replace("v = ", "v0=")])
+    except SpecError as err:
+        _assert_contract(err)
+        return
+    raise AssertionError("a nested value loaded as a scenario")
+
+
+path_parts = st.lists(st.sampled_from(["afile", "adir", "new", "..", "."]), min_size=1, max_size=4)
+
+
+@settings(max_examples=120, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(parts=path_parts, as_file=st.booleans())
+def test_output_paths_accepted_are_writable(tmp_path_factory, parts, as_file):
+    root = tmp_path_factory.mktemp("out") / "a" / "b"
+    root.mkdir(parents=True)
+    (root / "afile").write_text("x")
+    (root / "adir").mkdir()
+    target = root.joinpath(*parts)
+    try:
+        (check_out_file if as_file else check_out_dir)(target)
+    except SpecError as err:
+        _assert_contract(err, "--out")
+        assert not (target.is_file() if as_file else target.is_dir())  # an existing target is fine
+        return
+    if as_file:  # accepted: writing it works
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text("ok")
+    else:
+        target.mkdir(parents=True, exist_ok=True)
+        (target / "result.json").write_text("{}")

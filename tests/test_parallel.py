@@ -8,6 +8,7 @@ the ``slow`` test below, which CI runs separately (``pytest -m slow``).
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 import pandas as pd
@@ -15,6 +16,7 @@ import pytest
 
 from bipedbench.bench import bench_sweep, sweep_tasks, time_sweep
 from bipedbench.compare import compare
+from bipedbench.parallel import run_isolated, run_local
 
 #: columns that legitimately differ between two runs of the same trial
 VOLATILE = ["wall_s", "rtf", "cached"]
@@ -68,6 +70,27 @@ def test_second_compare_is_cached_and_force_recomputes(tmp_path):
     assert compare(**kw, overrides=["gait.v0=0.45"]) == 0  # another input: another trial
     assert list(_results(tmp_path)["cached"]) == [False]
     assert len([p for p in (tmp_path / "trials").iterdir() if p.is_dir()]) == 2  # + determinism files
+
+
+def _nested(n: int) -> list[int]:
+    return sorted(value for _, _, value in run_local(abs, [(-i,) for i in range(n)], 2))
+
+
+def _interrupt() -> None:
+    raise KeyboardInterrupt
+
+
+def _killed() -> None:
+    os.kill(os.getpid(), 9)
+
+
+def test_isolated_worker_may_run_workers_and_its_exits_are_failures():
+    assert run_isolated(_nested, (3,)) == ("ok", [0, 1, 2])
+    status, why = run_isolated(sys.exit, (0,))
+    assert status == "failed" and why.startswith("SystemExit: 0")
+    status, why = run_isolated(_interrupt, ())
+    assert status == "failed" and why.startswith("KeyboardInterrupt")
+    assert run_isolated(_killed, ()) == ("failed", "worker died (SIGKILL)")
 
 
 def test_sweep_results_do_not_depend_on_the_workers():

@@ -76,3 +76,15 @@ def test_unknown_engine_suggests(plugins):
 
 def test_direct_module_class_reference():
     assert registry.get_engine("tests.faulty_engines:NaNEngine").name == "faulty-nan"
+
+
+def test_plugin_is_probed_once_per_process_and_builtins_never(plugins, monkeypatch):
+    plugins(fake_ep("faulty-nan", "tests.faulty_engines:NaNEngine", "bipedbench-faulty"))
+    calls = []
+    monkeypatch.setattr(registry, "_PROBED", {})
+    monkeypatch.setattr(registry, "_run_probe", lambda target, timeout: calls.append(target)
+                        or (None, False))
+    for _ in range(3):
+        registry.get_engine("faulty-nan")
+        registry.get_engine("reference")
+    assert calls == ["tests.faulty_engines:NaNEngine"]

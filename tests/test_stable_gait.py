@@ -24,10 +24,10 @@ def _walk(duration: float):
 
 def test_it_walks_from_the_orbit():
     m = _walk(4.0)
-    assert m["status"] == "walking" and m["steps"] >= 3
+    assert m["status"] == "walking" and m["steps_total"] >= 3
 
 
 @pytest.mark.slow
 def test_it_walks_at_least_100_steps():
     m = _walk(110.0)
-    assert m["status"] == "walking" and m["steps"] >= 100
+    assert m["status"] == "walking" and m["steps_total"] >= 100

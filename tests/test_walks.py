@@ -38,7 +38,7 @@ def _walk(engine: str, scenario: str, contact: str) -> dict:
 @pytest.mark.parametrize("engine", engine_params())
 def test_shared_contact_gait_walks_the_papers_11_steps(engine, scenario):
     m = _walk(engine, scenario, "shared")
-    assert m["steps"] >= PAPER_STEPS, (m["status"], m["reason"], m["steps"])
+    assert m["steps_total"] >= PAPER_STEPS, (m["status"], m["reason"], m["steps_total"])
 
 
 def _compliant(engine: str) -> bool:
@@ -53,7 +53,7 @@ def test_native_contact_gait_walks_11_steps_where_the_contact_is_compliant(engin
     if not _compliant(engine):
         pytest.skip(f"{engine}'s native contact is rigid: reported, see test_rigid_native_*")
     m = _walk(engine, "level", "native")
-    assert m["steps"] >= PAPER_STEPS, (m["status"], m["reason"], m["steps"])
+    assert m["steps_total"] >= PAPER_STEPS, (m["status"], m["reason"], m["steps_total"])
 
 
 @pytest.mark.parametrize("engine", [p for p in engine_params() if p.values[0] in ("dart", "pymunk")])

@@ -282,11 +282,12 @@ class DartEngine:
         """The tightest raw-dartpy loop of the same work as ``step`` (the speed benchmark's floor).
 
         Per step: positions (and in shared mode velocities) from the skeleton, the slides'
-        velocity commands, in shared mode the foot state on plain floats, the shared law and
+        velocity commands, in shared mode the foot state on plain floats, the shared law (its
+        effective masses refreshed once per recorded sample, as the driver does) and
         ``setExtForce`` on each foot; ``world.step(False)``. No recording, no checks;
         ``foot_grf``/``joint_forces`` are not kept up to date.
         """
-        from bipedbench.contact import ContactLaw
+        from bipedbench.contact import ContactLaw, sample_every
 
         skel, world = self._skel, self._world
         get_q, get_qd, set_cmd, world_step = (skel.getPositions, skel.getVelocities,
@@ -303,16 +304,20 @@ class DartEngine:
                 world_step(False)
             self._q = self._qd = None
             return
-        law = ContactLaw(self.setup.contact, self.setup.ground)
+        setup = self.setup
+        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
+        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
         if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
             return
-        force = law.force
+        force, update = law.force, law.update_state
         f0, f1 = self._f3
         set0, set1 = self._feet[0].setExtForce, self._feet[1].setExtForce
         s0, sin, cos = self._s0, math.sin, math.cos
         for n in range(n_steps):
-            x, z, p0, p1, k0, k1, a0, a1 = get_q().tolist()
+            x, z, p0, p1, k0, k1, a0, a1 = q = get_q().tolist()
+            if n % every == 0:
+                update(q)
             vx, vz, w0, w1, kd0, kd1, ad0, ad1 = get_qd().tolist()
             t0, t1, t2, t3 = targets[n]
             cmd[4], cmd[5], cmd[6], cmd[7] = (t0 - k0) * inv, (t1 - k1) * inv, \
@@ -323,7 +328,7 @@ class DartEngine:
             f0[0], f0[1], _ = force(x + s * sp, z - s * cp, vx + sd * sp + s * cp * w0,
                                     vz - sd * cp + s * sp * w0)
             f1[0], f1[1], _ = force(x + t * sq, z - t * cq, vx + td * sq + t * cq * w1,
-                                    vz - td * cq + t * sq * w1)
+                                    vz - td * cq + t * sq * w1, 1)
             set0(f0)
             set1(f1)
             world_step(False)

@@ -254,8 +254,9 @@ class MujocoEngine:
         """The tightest raw-MuJoCo loop of the same work as ``step`` (the speed benchmark's floor).
 
         Per step: the slide targets into ``eq_data``, in shared mode the foot state from
-        qpos/qvel on plain floats, the shared law on it and the forces into ``xfrc_applied``,
-        then ``mj_step``. No recording, no checks, no per-step copies.
+        qpos/qvel on plain floats, the shared law on it (its effective masses refreshed once
+        per recorded sample, as the driver does) and the forces into ``xfrc_applied``, then
+        ``mj_step``. No recording, no checks, no per-step copies.
         """
         if self._fixed:
             raise Unsupported("bare_loop: not for a fixed hip (the bench runs free walkers)")
@@ -267,24 +268,28 @@ class MujocoEngine:
                 target[:] = targets_pos[n]
                 mj_step(m, d)
             return
-        from bipedbench.contact import ContactLaw
+        from bipedbench.contact import ContactLaw, sample_every
 
-        law = ContactLaw(self.setup.contact, self.setup.ground)
+        setup = self.setup
+        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
+        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
         if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
             return
-        force = law.force
+        force, update = law.force, law.update_state
         qpos, qvel, xfrc = d.qpos, d.qvel, self._xfrc
         s0, sin, cos = self._s0, math.sin, math.cos
         for n in range(n_steps):
             x, z, p0, k0, a0, p1, k1, a1 = qpos.tolist()
+            if n % every == 0:
+                update((x, z, p0, p1, k0, k1, a0, a1))
             xd, zd, pd0, kd0, ad0, pd1, kd1, ad1 = qvel.tolist()
             s, sd, sp, cp = s0 + k0 + a0, kd0 + ad0, sin(p0), cos(p0)
             t, td, sq, cq = s0 + k1 + a1, kd1 + ad1, sin(p1), cos(p1)
             f0 = force(x + s * sp, z - s * cp, xd + sd * sp + s * cp * pd0,
                        zd - sd * cp + s * sp * pd0)
             f1 = force(x + t * sq, z - t * cq, xd + td * sq + t * cq * pd1,
-                       zd - td * cq + t * sq * pd1)
+                       zd - td * cq + t * sq * pd1, 1)
             xfrc[0, 0], xfrc[0, 1], xfrc[1, 0], xfrc[1, 1] = f0[0], f0[1], f1[0], f1[1]
             target[:] = targets_pos[n]
             mj_step(m, d)

@@ -53,11 +53,33 @@ import tempfile
 from importlib import metadata
 
 import numpy as np
-import pybullet as pb
 
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.export.urdf import FOOT_LINKS, JOINT_NAMES, to_urdf
 from bipedbench.state import feet_flat
+
+
+def _import_quietly():
+    """Import pybullet with its "pybullet build time" banner (written by C to fd 2) dropped."""
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        import pybullet
+    finally:
+        for fd, copy in zip((1, 2), saved, strict=True):
+            os.dup2(copy, fd)
+            os.close(copy)
+        os.close(null)
+    return pybullet
+
+
+pb = _import_quietly()
 
 #: force cap of the position motors (N): large enough never to bind
 MOTOR_FORCE = 1.0e8
@@ -264,11 +286,12 @@ class PybulletEngine:
         """The tightest raw-PyBullet loop of the same work as ``step`` (the speed benchmark's floor).
 
         Per step: in shared mode the joint states, the foot state on plain floats, the shared
-        law and ``applyExternalForce`` at the cached link position (as ``step``); the slide
+        law (its effective masses refreshed once per recorded sample, as the driver does) and
+        ``applyExternalForce`` at the cached link position (as ``step``); the slide
         motors; ``stepSimulation``. No recording, no checks (the adapter's cached joint
         states are dropped: read again on demand).
         """
-        from bipedbench.contact import ContactLaw
+        from bipedbench.contact import ContactLaw, sample_every
 
         cid, body, joints, prescribed = self._cid, self.body, self.joints, self.prescribed
         foot0, foot1 = self.feet
@@ -285,11 +308,13 @@ class PybulletEngine:
                 step_sim(physicsClientId=cid)
             self._states = None
             return
-        law = ContactLaw(self.setup.contact, self.setup.ground)
+        setup = self.setup
+        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
+        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
         if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
             return
-        force = law.force
+        force, update = law.force, law.update_state
         joint_states, link_states, apply = pb.getJointStates, pb.getLinkStates, pb.applyExternalForce
         world = pb.WORLD_FRAME
         s0, sin, cos = self.s0, math.sin, math.cos
@@ -298,12 +323,14 @@ class PybulletEngine:
                                                                 physicsClientId=cid)
             x, z, xd, zd = jx[0], jz[0], jx[1], jz[1]
             p0, pd0, p1, pd1 = jp0[0], jp0[1], jp1[0], jp1[1]
+            if n % every == 0:
+                update((x, z, p0, p1, jk0[0], jk1[0], ja0[0], ja1[0]))
             s, sd, sp, cp = s0 + jk0[0] + ja0[0], jk0[1] + ja0[1], sin(p0), cos(p0)
             t, td, sq, cq = s0 + jk1[0] + ja1[0], jk1[1] + ja1[1], sin(p1), cos(p1)
             f0x, f0z, _ = force(x + s * sp, z - s * cp, xd + sd * sp + s * cp * pd0,
                                 zd - sd * cp + s * sp * pd0)
             f1x, f1z, _ = force(x + t * sq, z - t * cq, xd + td * sq + t * cq * pd1,
-                                zd - td * cq + t * sq * pd1)
+                                zd - td * cq + t * sq * pd1, 1)
             on0 = f0x != 0.0 or f0z != 0.0
             on1 = f1x != 0.0 or f1z != 0.0
             if on0 or on1:

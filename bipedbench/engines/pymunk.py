@@ -481,23 +481,28 @@ class PymunkEngine:
 
         Per step: the four slide anchors aimed as in ``step``; in shared mode both feet's
         position and velocity from ``cpBodyGetPosition``/``cpBodyGetVelocity``, the shared
-        law at the end-of-step foot (as :meth:`foot_state`) and ``cpBodySetForce``; then
+        law at the end-of-step foot (as :meth:`foot_state`; its effective masses refreshed
+        once per recorded sample from the bodies, as the driver does) and ``cpBodySetForce``; then
         ``cpSpaceStep``. The first step after :meth:`set_state` (its half step) and the last
         one go through :meth:`step` (the last one so that ``get_state`` has the body rows
         before and after it). No recording, no checks.
         """
-        from bipedbench.contact import ContactLaw
+        from bipedbench.contact import ContactLaw, sample_every
 
         if n_steps <= 0:
             return
-        law = ContactLaw(self.setup.contact, self.setup.ground) if self.shared else None
+        setup = self.setup
+        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec) if self.shared else None
+        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
         if law is not None and law.gated:  # the stateful touchdown rule: the law's own entry
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps])
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
             return
 
         def harness_step(n: int) -> None:
             forces = None
             if law is not None:
+                if n % every == 0:
+                    law.update_state(self.get_state()[0])
                 forces = np.zeros((2, 2))
                 law.feet(*self.foot_state(), forces)
             self.step(targets_pos[n], targets_vel[n], forces)
@@ -523,7 +528,7 @@ class PymunkEngine:
                 set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
                 space_step(space, dt)
         else:
-            force = law.force
+            force, update, read, state = law.force, law.update_state, self._read, self.get_state
             f0p, f1p = self._foot_ptrs
             get_pos, get_vel, set_force = lib.cpBodyGetPosition, lib.cpBodyGetVelocity, \
                 lib.cpBodySetForce
@@ -534,10 +539,13 @@ class PymunkEngine:
                 set_anchor(k1, (0.0, -(kb + (t1 + dt * d1))))
                 set_anchor(a0, (0.0, -(ab + (t2 + dt * d2))))
                 set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
+                if n % every == 0:  # the sample's positions (get_state's q reads only _new)
+                    self._new = read()
+                    update(state()[0])
                 pa, va, pb, vb = get_pos(f0p), get_vel(f0p), get_pos(f1p), get_vel(f1p)
                 vax, vay, vbx, vby = va.x, va.y, vb.x, vb.y
                 f0x, f0z, _ = force(pa.x + vax * dt, pa.y + vay * dt, vax, vay)
-                f1x, f1z, _ = force(pb.x + vbx * dt, pb.y + vby * dt, vbx, vby)
+                f1x, f1z, _ = force(pb.x + vbx * dt, pb.y + vby * dt, vbx, vby, 1)
                 set_force(f0p, (f0x, f0z))
                 set_force(f1p, (f1x, f1z))
                 space_step(space, dt)

@@ -11,8 +11,9 @@ Newton–Euler on the whole walker and moments about the hip for each leg give
 with S1 = Σ m d, S2 = Σ (m d² + I), P1 = Σ m ḋ, P2 = Σ m d̈, Q = Σ m d ḋ and F_i the shared
 contact force on foot i (:mod:`bipedbench.contact`). The contact force is piecewise smooth:
 each foot is either free or in contact, and the switches (touchdown δ = 0, lift-off
-k·δ − c·v_n = 0) are located as events of an adaptive 8th-order Runge–Kutta (DOP853), which
-restarts on the new branch, so the solution is accurate to the tolerance across the kinks.
+k·δ − c·v_n = 0, or for Hunt–Crossley k·δ·(1 + d·δ̇) = 0) are located as events of an
+adaptive 8th-order Runge–Kutta (DOP853), which restarts on the new branch, so the solution is
+accurate to the tolerance across the kinks.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import bipedbench
-from bipedbench.contact import ARMED, DISARMED, IN_CONTACT
+from bipedbench.contact import ARMED, DISARMED, IN_CONTACT, normal_terms
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
 
@@ -37,6 +38,8 @@ ATOL = 1e-12
 #: s, largest integrator step: small enough that a brief touch-and-go of a foot (a few ms)
 #: cannot open and close between two steps, where the sign-change event test would miss it
 MAX_STEP = 5e-4
+PEAK_WINDOW_S = 2e-3  #: s, searched for the normal force's peak after a touchdown
+PEAK_POINTS = 201  #: points of that search (10 µs apart)
 
 
 class ReferenceEngine:
@@ -65,7 +68,8 @@ class ReferenceEngine:
         self.gated = setup.contact.touchdown == "ahead"
         self._modes: list[int] | None = None  # per foot: DISARMED, ARMED or IN_CONTACT
         p = setup.contact
-        self.k, self.c, self.mu, self.v_eps = p.k, p.c, p.mu, p.v_eps
+        self.k, self.c, self.kd = normal_terms(p)
+        self.mu, self.v_eps = p.mu, p.v_eps
         self.nx, self.nz = setup.ground.normal
         self.t = 0.0
         self.y = np.zeros(8)  # x, z, phi0, phi1 and their rates
@@ -73,6 +77,10 @@ class ReferenceEngine:
         self.slides_vel = np.zeros(4)
         self._last_grf = np.zeros((2, 2))
         self._last_jf = np.zeros(4)
+        #: (t s, foot, kind, (F_x, F_z) N) of every contact switch ("on": the force just after
+        #: a touchdown, "off": a lift-off) and of the force's peak just after each touchdown
+        self._switches: list[tuple[float, int, str, tuple[float, float]]] = []
+        self._touched: list[int] = []  # feet that touched down at the start of the next segment
 
     @classmethod
     def engine_version(cls) -> str:
@@ -124,7 +132,8 @@ class ReferenceEngine:
         vx = y[4] + dd * sp + d * cp * phid
         vz = y[5] - dd * cp + d * sp * phid
         nx, nz = self.nx, self.nz
-        fn = self.k * -(px * nx + pz * nz) - self.c * (vx * nx + vz * nz)
+        vn = vx * nx + vz * nz
+        fn = -(px * nx + pz * nz) * (self.k - self.kd * vn) - self.c * vn
         vt = vx * nz - vz * nx
         ft = -self.mu * fn * math.tanh(vt / self.v_eps)
         return fn * nx + ft * nz, fn * nz - ft * nx
@@ -185,7 +194,8 @@ class ReferenceEngine:
         return f
 
     def _foot(self, i: int, t: float, y, slides: Slides) -> tuple[float, float, float]:
-        """Foot i's penetration δ (m), law argument k·δ − c·v_n (N) and position along the ground (m)."""
+        """Foot i's penetration δ (m), the normal law's argument (N: k·δ − c·v_n, or k·δ·(1 + d·δ̇))
+        and its position along the ground (m)."""
         sp4, sv4, _ = slides(t)
         d = self.s0 + sp4[i] + sp4[2 + i]
         dd = sv4[i] + sv4[2 + i]
@@ -195,14 +205,16 @@ class ReferenceEngine:
         vx = y[4] + dd * s + d * c * phid
         vz = y[5] - dd * c + d * s * phid
         delta = -(px * self.nx + pz * self.nz)
-        fn = self.k * delta - self.c * (vx * self.nx + vz * self.nz)
+        vn = vx * self.nx + vz * self.nz
+        fn = delta * (self.k - self.kd * vn) - self.c * vn
         return delta, fn, px * self.nz - pz * self.nx
 
     def _guards(self, slides: Slides, modes):
         """One event function per foot, by its state (see :class:`bipedbench.contact.ContactLaw`).
 
-        In contact: min(δ, k·δ − c·v_n) down through 0 (lift-off); armed: the same up through
-        0 (touchdown); disarmed: its lead over the other foot along the ground up through 0.
+        In contact: min(δ, F) down through 0 (lift-off), F the normal law's argument (Hunt–Crossley:
+        k·δ·(1 + d·δ̇), zero at δ = 0 or at 1 + d·δ̇ = 0); armed: the same up through 0
+        (touchdown); disarmed: its lead over the other foot along the ground up through 0.
         """
         events = []
         for i in (0, 1):
@@ -232,6 +244,14 @@ class ReferenceEngine:
                 modes.append(ARMED if ahead else DISARMED)
         return modes
 
+    def _crossed(self, i: int, modes: list[int], slides: Slides, t_prev: float, y_prev) -> bool:
+        """Whether foot i's guard went from its near side at ``t_prev`` (the last step's start) to
+        zero or beyond now: a switch in the same instant as the other foot's (a symmetric drop),
+        which the solver, stopping at the first terminal event, does not report."""
+        guard = self._guards(slides, modes)[i]
+        return (guard(t_prev, y_prev) * guard.direction < 0.0
+                and guard(self.t, self.y) * guard.direction >= 0.0)
+
     def _switch(self, i: int, modes: list[int], slides: Slides) -> None:
         """Foot i's state after its event at the current time."""
         delta, fn, along = self._foot(i, self.t, self.y, slides)
@@ -242,6 +262,38 @@ class ReferenceEngine:
             modes[i] = IN_CONTACT
         else:
             modes[i] = IN_CONTACT if min(delta, fn) > 0 else ARMED
+
+    def _foot_force(self, i: int, t: float, y, slides: Slides) -> tuple[float, float]:
+        sp4, sv4, _ = slides(t)
+        fx, fz = self._contact(i, y, self.s0 + sp4[i] + sp4[2 + i], sv4[i] + sv4[2 + i], True)
+        return float(fx), float(fz)
+
+    def _log_switch(self, i: int, was_on: bool, modes: list[int], slides: Slides) -> None:
+        on = modes[i] == IN_CONTACT
+        if on == was_on:
+            return
+        force = self._foot_force(i, self.t, self.y, slides) if on else (0.0, 0.0)
+        self._switches.append((self.t, i, "on" if on else "off", force))
+        if on:
+            self._touched.append(i)
+
+    def _log_peaks(self, sol, t0: float, t1: float, slides: Slides) -> None:
+        """The largest normal and vertical forces within ``PEAK_WINDOW_S`` after each touchdown
+        at ``t0``, from the dense solution on a fine grid (a Kelvin–Voigt touchdown force peaks within
+        a fraction of a millisecond, between any samples)."""
+        ts = np.linspace(t0, min(t0 + PEAK_WINDOW_S, t1), PEAK_POINTS)
+        ys = sol.sol(ts).T
+        for i in self._touched:
+            forces = [self._foot_force(i, t, y, slides) for t, y in zip(ts, ys, strict=True)]
+            fn = [fx * self.nx + fz * self.nz for fx, fz in forces]
+            for k in {int(np.argmax(fn)), int(np.argmax([fz for _, fz in forces]))}:
+                self._switches.append((float(ts[k]), i, "peak", forces[k]))
+        self._touched = []
+
+    def contact_switches(self) -> list[tuple[float, int, str, tuple[float, float]]]:
+        """Every foot's contact switches so far and the force peaks after touchdowns:
+        (t s, foot, "on" | "off" | "peak", (F_x, F_z) N)."""
+        return list(self._switches)
 
     def integrate(
         self, slides: Slides, t_samples: np.ndarray
@@ -273,6 +325,8 @@ class ReferenceEngine:
             if sol.status < 0:
                 raise RuntimeError(f"reference integration failed at t={self.t:.6f}: {sol.message}")
             t_stop = float(sol.t[-1])
+            if self._touched:
+                self._log_peaks(sol, self.t, t_stop, slides)
             j = idx
             while j < n and t_samples[j] <= t_stop:
                 j += 1
@@ -284,8 +338,11 @@ class ReferenceEngine:
             self.t = t_stop
             if sol.status == 1:  # a contact switch: move that foot to its next state
                 for i in (0, 1):
-                    if len(sol.t_events[i]):
+                    if len(sol.t_events[i]) or self._crossed(i, modes, slides, sol.t[-2],
+                                                             sol.y[:, -2]):
+                        was_on = modes[i] == IN_CONTACT
                         self._switch(i, modes, slides)
+                        self._log_switch(i, was_on, modes, slides)
             if not np.all(np.isfinite(self.y)):
                 ys[idx:] = np.nan
                 break

@@ -2,6 +2,11 @@
 
 Entries are ``"package.module:Class"`` strings imported only when an engine is selected
 (Gymnasium style). Set ``BIPEDBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to skip plugin discovery.
+
+A plugin is first loaded in a subprocess (once per process, at most
+``BIPEDBENCH_PLUGIN_IMPORT_TIMEOUT`` s, default 60): one that hangs or crashes while it loads
+is listed as unavailable with the reason and never imported here. Every loaded adapter must
+declare its capabilities as a set of names and report a version string.
 """
 
 from __future__ import annotations
@@ -10,7 +15,10 @@ import contextlib
 import difflib
 import importlib
 import os
+import signal
+import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
@@ -18,6 +26,12 @@ from typing import Any
 from bipedbench.errors import EngineUnavailable, UnknownEngine
 
 ENTRY_POINT_GROUP = "bipedbench.engines"
+PROBE_TIMEOUT_ENV = "BIPEDBENCH_PLUGIN_IMPORT_TIMEOUT"
+PROBE_TIMEOUT_S = 60.0  #: default limit of a plugin's trial import
+_PROBE = ("import importlib, sys; from bipedbench.parallel import die_with_parent; die_with_parent(); "
+          "m, _, a = sys.argv[1].partition(':'); getattr(importlib.import_module(m), a)")
+_PROBED: dict[str, tuple[str | None, bool]] = {}  #: target -> (why it cannot load, is it an import error)
+_CHECKED: set[Any] = set()  #: adapter classes that passed :func:`_checked`
 
 #: name -> (entry point, pip requirement that makes it importable)
 BUILTIN: dict[str, tuple[str, str | None]] = {
@@ -40,19 +54,92 @@ class EngineEntry:
     conflict: str | None = None  #: why this registration cannot be used (a name clash)
 
     def load(self) -> type:
-        """Import and return the adapter class (raises EngineUnavailable)."""
+        """Import, check and return the adapter class (raises EngineUnavailable)."""
         if self.conflict:
             raise EngineUnavailable(f"engine '{self.name}' is unavailable: {self.conflict}")
+        hint = f"; install with: pip install '{self.install}'" if self.install else ""
+        if self.source not in ("builtin", "direct"):
+            why, import_error = probe(self.target)
+            if why:
+                raise EngineUnavailable(f"engine '{self.name}' is unavailable: {why}"
+                                        + (hint if import_error else ""))
         module_name, _, attr = self.target.partition(":")
         try:
             with _stdout_to_stderr():
                 module = importlib.import_module(module_name)
-            return getattr(module, attr)
-        except Exception as err:  # noqa: BLE001 - a broken plugin must not break the rest
-            hint = f"; install with: pip install '{self.install}'" if self.install else ""
+            cls = getattr(module, attr)
+        except (Exception, SystemExit) as err:  # noqa: BLE001 - a broken plugin must not break the rest
             raise EngineUnavailable(
                 f"engine '{self.name}' is unavailable: {type(err).__name__}: {err}{hint}"
             ) from err
+        return _checked(self.name, cls)
+
+
+def _checked(name: str, cls: Any) -> type:
+    """``cls`` if it is a class that declares a set of capability names and reports a version."""
+    if not isinstance(cls, type):
+        raise EngineUnavailable(f"engine '{name}' is unavailable: {cls!r} is not a class")
+    if cls in _CHECKED:
+        return cls
+    caps = getattr(cls, "capabilities", None)
+    if not isinstance(caps, (set, frozenset)) or not all(isinstance(c, str) for c in caps):
+        raise EngineUnavailable(f"engine '{name}' is unavailable: its capabilities are {caps!r}, "
+                                "not a set of names")
+    try:
+        version = cls.engine_version()
+    except (Exception, SystemExit) as err:  # noqa: BLE001 - reported as the reason
+        raise EngineUnavailable(f"engine '{name}' is unavailable: engine_version() raised "
+                                f"{type(err).__name__}: {err}") from err
+    if not isinstance(version, str):
+        raise EngineUnavailable(f"engine '{name}' is unavailable: engine_version() returned "
+                                f"{version!r}, not a string")
+    _CHECKED.add(cls)
+    return cls
+
+
+def _probe_timeout() -> float:
+    try:
+        value = float(os.environ.get(PROBE_TIMEOUT_ENV, PROBE_TIMEOUT_S))
+    except ValueError:
+        return PROBE_TIMEOUT_S
+    return value if value > 0 else PROBE_TIMEOUT_S
+
+
+def probe(target: str) -> tuple[str | None, bool]:
+    """Why ``target`` ("module:Class") cannot be loaded, found by loading it in a subprocess.
+
+    Returns (None, False) when it loads; else the one-line reason and whether it is an ordinary
+    import error (rather than a hang or a crash). Cached per process.
+    """
+    if target not in _PROBED:
+        _PROBED[target] = _run_probe(target, _probe_timeout())
+    return _PROBED[target]
+
+
+def _run_probe(target: str, timeout: float) -> tuple[str | None, bool]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p or os.getcwd() for p in sys.path)}
+    with tempfile.TemporaryFile() as err:
+        try:
+            proc = subprocess.Popen([sys.executable, "-c", _PROBE, target], stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.DEVNULL, stderr=err, env=env)
+            code = proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            return f"import timed out after {timeout:g} s", False
+        except OSError as exc:
+            return f"import could not be tried: {exc}", False
+        err.seek(0)
+        lines = err.read().decode(errors="replace").strip().splitlines()
+    if code < 0:
+        try:
+            name = f" ({signal.Signals(-code).name})"
+        except ValueError:
+            name = ""
+        return f"import crashed: signal {-code}{name}", False
+    if code:
+        return f"import failed: {lines[-1] if lines else f'exit status {code}'}", True
+    return None, False
 
 
 @contextlib.contextmanager

@@ -1,4 +1,10 @@
-"""The one table a report judges results by: tolerances against the reference and the paper."""
+"""The one table a report judges results by: tolerances against the reference and the paper.
+
+Every headline metric of a trial is a median over its steady steps (see
+:mod:`bipedbench.reports.steps`); ``<metric>_spread`` beside it is the interquartile range over
+the same steps. A Δ is relative (a fraction, shown as %) for ``rel`` tolerances and absolute (in
+the metric's unit) for ``abs`` ones.
+"""
 
 from __future__ import annotations
 
@@ -16,47 +22,64 @@ class Target:
     source: str
 
 
-#: metric -> tolerance against the reference solver (same scenario, shared contact)
+@dataclass(frozen=True)
+class Metric:
+    """A headline metric: its row key, label and unit."""
+
+    name: str
+    label: str
+    unit: str
+
+
+#: metric -> tolerance against the reference solver (same scenario, shared contact law).
+#: Shared-mode engines agree per steady step to ~2e-4 in period and length; the tolerances
+#: leave room for the engines' first-order time stepping (dt = 1e-4 s), no more.
 VS_REFERENCE: dict[str, tuple[float, str]] = {
-    "steps": (0.0, "abs"),
-    "step_period_s": (0.02, "rel"),
-    "step_length_m": (0.02, "rel"),
-    "speed_mps": (0.02, "rel"),
-    "duty_factor": (0.02, "abs"),
-    "double_support_fraction": (0.02, "abs"),
-    "theta_td_rad": (0.01, "abs"),
-    "grf_peak1_bw": (0.02, "rel"),
-    "grf_valley_bw": (0.02, "rel"),
-    "grf_peak2_bw": (0.02, "rel"),
-    "work_positive_j": (0.05, "rel"),
-    "cost_of_transport": (0.05, "rel"),
+    "step_period_s": (1e-3, "rel"),
+    "step_length_m": (1e-3, "rel"),
+    "speed_mps": (2e-3, "rel"),
+    "theta_td_rad": (1e-3, "abs"),
+    "duty_factor": (5e-3, "abs"),
+    "double_support_fraction": (5e-3, "abs"),
+    # a fixed-step engine overshoots the Kelvin–Voigt touchdown jump at first order in dt:
+    # +1.1 % at dt = 1e-4 s (docs/metrics.md); continuous laws agree to ~1e-4
+    "grf_impact_bw": (2e-2, "rel"),
+    "grf_loading_bw": (1e-2, "rel"),
+    "grf_valley_bw": (1e-2, "rel"),
+    "grf_pushoff_bw": (1e-2, "rel"),
+    "bounces_per_step": (0.5, "abs"),
+    "work_positive_j": (2e-2, "rel"),
+    "cost_of_transport": (2e-2, "rel"),
 }
 
 #: metric -> the paper's (or the gait literature's) value, DESIGN §5
 PAPER: dict[str, Target] = {
-    "steps": Target(11, 0, "min", "paper §3.1: eleven continuous steps"),
-    "step_period_s": Target(1.035, 0.05, "rel", "paper §3.1: 1.035 s"),
+    "steps_total": Target(11, 0, "min", "paper §3.1: eleven continuous steps"),
+    "step_period_s": Target(1.035, 0.05, "rel", "paper §3.1: step period 1.035 s"),
     "theta_td_rad": Target(0.32, 0.03, "abs", "paper §3.1: hip angle 0.32 rad"),
-    "double_support_fraction": Target(0.20, 0.05, "abs", "paper §3.2: ~20 % of a stride"),
+    "double_support_fraction": Target(0.20, 0.05, "abs", "paper §3.2: double support ~20 % of a stride"),
     "duty_factor": Target(0.61, 0.05, "abs", "human stance 60–62 % of the cycle (Kirtley)"),
-    "grf_peak1_bw": Target(1.2, 0.25, "rel", "human vertical GRF peak ~1.2 BW (Keller 1996)"),
-    "grf_peak2_bw": Target(1.2, 0.25, "rel", "human vertical GRF peak ~1.2 BW (Keller 1996)"),
+    "grf_loading_bw": Target(1.2, 0.25, "rel", "human vertical GRF loading peak ~1.2 BW (Keller 1996)"),
+    "grf_valley_bw": Target(0.75, 0.25, "rel", "human mid-stance valley ~0.7–0.8 BW (Keller 1996)"),
+    "grf_pushoff_bw": Target(1.2, 0.25, "rel", "human vertical GRF push-off peak ~1.2 BW (Keller 1996)"),
 }
 
-SUMMARY_METRICS: tuple[tuple[str, str], ...] = (
-    ("steps", "steps"),
-    ("step_period_s", "step period s"),
-    ("step_length_m", "step length m"),
-    ("speed_mps", "speed m/s"),
-    ("theta_td_rad", "θ at touchdown rad"),
-    ("duty_factor", "duty factor"),
-    ("double_support_fraction", "double support"),
-    ("grf_peak1_bw", "GRF peak 1 BW"),
-    ("grf_valley_bw", "GRF valley BW"),
-    ("grf_peak2_bw", "GRF peak 2 BW"),
-    ("work_positive_j", "slide work J"),
-    ("cost_of_transport", "CoT"),
-    ("rtf", "real-time factor"),
+#: the summary table's columns, in order
+SUMMARY_METRICS: tuple[Metric, ...] = (
+    Metric("step_period_s", "step period", "s"),
+    Metric("step_length_m", "step length", "m"),
+    Metric("speed_mps", "speed", "m/s"),
+    Metric("theta_td_rad", "θ at touchdown", "rad"),
+    Metric("duty_factor", "duty factor", "–"),
+    Metric("double_support_fraction", "double support", "of stride"),
+    Metric("grf_impact_bw", "GRF impact peak", "BW"),
+    Metric("grf_loading_bw", "GRF loading peak", "BW"),
+    Metric("grf_valley_bw", "GRF mid-stance valley", "BW"),
+    Metric("grf_pushoff_bw", "GRF push-off peak", "BW"),
+    Metric("bounces_per_step", "bounces per step", "–"),
+    Metric("work_positive_j", "slide work per step", "J"),
+    Metric("cost_of_transport", "cost of transport", "–"),
+    Metric("rtf", "real-time factor", "sim s / wall s"),
 )
 
 

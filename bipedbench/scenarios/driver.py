@@ -2,7 +2,10 @@
 
 Each step: read the feet (shared contact), evaluate the shared law, evaluate the joint
 programs at the end of the step, advance the engine. Row n of a :class:`Recording` holds the
-state at t_n = n·dt and the ground/joint forces acting over [t_n, t_n+dt].
+state at t_n = n·dt and the ground/joint forces acting over [t_n, t_n+dt]. Besides the samples
+the driver keeps what a sample would miss: each foot's extreme ground-normal and vertical force
+over the engine steps of every sample window, and the contact events (the normal force crossing
+1 % BW), located within the engine step.
 
 A run ends early when the walker falls (hip closer than 0.6 m to the ground, a leg beyond
 1.2 rad) or diverges (a non-finite state); an engine exception is status ``failed``.
@@ -30,6 +33,34 @@ FALL_HIP_HEIGHT = 0.6  #: m, hip distance to the ground line below which the wal
 FALL_LEG_ANGLE = 1.2  #: rad, leg angle from vertical beyond which the walker fell
 CHECK_EVERY_S = 0.01  #: s, how often a continuous engine's samples are checked for a fall
 RECORD_DT = 1e-3  #: s, default sampling of a recorded run (the state is checked at each sample)
+CONTACT_THRESHOLD_BW = 0.01  #: a foot is in contact while its normal GRF exceeds this, in BW
+
+
+@dataclass
+class GrfDetail:
+    """What the samples of a run miss: per-sample force extremes and located contact events.
+
+    ``n_max``/``n_min`` (n, 2): the largest and smallest ground-normal force on each foot over
+    the engine steps of sample window n (N); ``z_max``/``z_min`` the same for the world
+    vertical force. ``events`` (k, 3): (t s, foot, +1 touchdown / −1 lift-off) of the normal
+    force crossing ``threshold`` N, in time order.
+    """
+
+    n_max: np.ndarray
+    n_min: np.ndarray
+    z_max: np.ndarray
+    z_min: np.ndarray
+    events: np.ndarray
+    threshold: float
+
+    @classmethod
+    def empty(cls, n: int, threshold: float) -> GrfDetail:
+        return cls(np.full((n, 2), np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan),
+                   np.full((n, 2), np.nan), np.empty((0, 3)), threshold)
+
+    def truncated(self, n: int) -> GrfDetail:
+        return GrfDetail(self.n_max[:n], self.n_min[:n], self.z_max[:n], self.z_min[:n],
+                         self.events, self.threshold)
 
 
 @dataclass
@@ -54,6 +85,7 @@ class Recording:
     wall_s: float = 0.0
     engine_dt: float | None = None  #: s, the engine's time step (dt when None)
     settings: dict = field(default_factory=dict)
+    detail: GrfDetail | None = None  #: force extremes and contact events (None: not recorded)
 
     @property
     def sim_s(self) -> float:
@@ -86,6 +118,7 @@ class Simulation:
     status: str
     reason: str | None
     wall_s: float
+    detail: GrfDetail
 
 
 def simulate(
@@ -106,6 +139,8 @@ def simulate(
     qd = np.full((n_rec, NQ), np.nan)
     grf = np.zeros((n_rec, 2, 2))
     jf = np.full((n_rec, 4), np.nan)
+    detail = GrfDetail.empty(n_rec, CONTACT_THRESHOLD_BW * setup.spec.body_weight)
+    events: list[tuple[float, int, int]] = []
     status, reason = "walking", None
     wall0 = time.perf_counter()
     adapter = None
@@ -114,10 +149,10 @@ def simulate(
         adapter.set_state(q0, qd0)
         if Capability.CONTINUOUS in cls.capabilities:
             n_done, reason = _run_continuous(adapter, program, setup, t, q, qd, grf, jf,
-                                             stop_on_fall)
+                                             stop_on_fall, detail, events)
         else:
             n_done, reason = _run_stepped(adapter, program, setup, n_steps, record_every,
-                                          q, qd, grf, jf, stop_on_fall)
+                                          q, qd, grf, jf, stop_on_fall, detail, events)
         if reason is not None:
             status = reason.partition(":")[0]
     except Exception as err:  # noqa: BLE001 - an engine fault is a result, not a crash
@@ -134,8 +169,10 @@ def simulate(
                 adapter.close()
             except Exception:  # noqa: BLE001 - closing a failed engine must not mask the fault
                 pass
+    t_end = float(t[n_done - 1] + setup.dt * record_every) if n_done else 0.0
+    detail.events = np.array([e for e in sorted(events) if e[0] < t_end], float).reshape(-1, 3)
     return Simulation(t[:n_done], q[:n_done], qd[:n_done], grf[:n_done], jf[:n_done],
-                      status, reason, time.perf_counter() - wall0)
+                      status, reason, time.perf_counter() - wall0, detail.truncated(n_done))
 
 
 def run(
@@ -173,17 +210,34 @@ def run(
         engine=cls.name, engine_version=cls.engine_version(), scenario=scenario,
         contact=contact, dt=dt * every, engine_dt=dt, t=sim.t, q=sim.q, qd=sim.qd, grf=sim.grf,
         joint_force=sim.joint_force, status=sim.status, reason=sim.reason, wall_s=sim.wall_s,
+        detail=sim.detail,
     )
 
 
+def _crossing(t_prev: float, dt: float, f_prev: float, f_now: float, threshold: float,
+              d_prev: float | None = None, d_now: float | None = None) -> float:
+    """s, where a force sampled f_prev at t_prev and f_now at t_prev + dt crosses ``threshold``.
+
+    Linear in the force; for a touchdown whose penetration d (m) crossed zero in the same
+    interval, not before that zero crossing (a Kelvin–Voigt force jumps there).
+    """
+    t = t_prev + dt * (threshold - f_prev) / (f_now - f_prev)
+    if d_prev is not None and d_now is not None and f_now > f_prev and d_prev <= 0.0 < d_now:
+        t = max(t, t_prev - dt * d_prev / (d_now - d_prev))
+    return t
+
+
 def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
-                 q, qd, grf, jf, stop_on_fall):
+                 q, qd, grf, jf, stop_on_fall, detail: GrfDetail, events: list):
     """The per-step loop for engines advanced one dt at a time.
 
     The joint targets of all steps are evaluated up front. Recorded samples hold the state
     at the sample time; in shared mode the GRF is the law's force at that state (as the
     reference reports it), in native mode the mean of the engine's force over the
-    interval up to the next sample (so impulsive rigid contacts keep their impulse).
+    interval up to the next sample (so impulsive rigid contacts keep their impulse). Every
+    step's normal and vertical force feed the sample window's extremes and the contact
+    events (``detail``, ``events``): in shared mode the force acts from the step's start
+    state, in native mode it is the engine's force over the step, timed at its middle.
 
     Written for speed (the harness is benchmarked against a bare engine loop,
     :mod:`bipedbench.bench`): one outer iteration per sample, methods bound once, the law
@@ -194,7 +248,7 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     are bit-identical to the straightforward loop (same operations in the same order).
     """
     shared = setup.mode == "shared"
-    law = ContactLaw(setup.contact, setup.ground) if shared else None
+    law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec) if shared else None
     dt = setup.dt
     targets_pos, targets_vel = program.arrays((np.arange(n_steps) + 1) * dt)
     report_jf = Capability.JOINT_FORCES in adapter.capabilities
@@ -209,12 +263,20 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     ground = setup.ground
     nx, nz = ground.normal
     isfinite = math.isfinite
+    thr = detail.threshold
+    n_max, n_min, z_max, z_min = detail.n_max, detail.n_min, detail.z_max, detail.z_min
+    on0 = on1 = None  # whether each foot's normal force exceeds thr (None before the first step)
+    pf0 = pf1 = 0.0  # the previous step's normal forces, N
+    q0x = q0z = q1x = q1z = 0.0  # the previous step's foot positions (shared), m
+    t_off = 0.0 if shared else 0.5 * dt  # when a step's force acts, from the step's start
     g00 = g01 = g10 = g11 = 0.0  # native: running sums of foot_grf() / every over a sample
     r = -1
     try:
         for start in range(0, n_steps, every):
             r += 1
             qn, qdn = get_state()
+            if law is not None:
+                law.update_state(qn)  # the implicit friction's effective masses, per sample
             q[r], qd[r] = qn, qdn
             ql = qn.tolist()
             x, z, p0, p1 = ql[X], ql[Z], ql[PHI0], ql[PHI0 + 1]
@@ -225,38 +287,79 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                 if why is not None and (stop_on_fall or why.startswith("diverged")):
                     return r + 1, why
             stop = min(start + every, n_steps)
-            if shared:
-                for n in range(start, stop):
+            for n in range(start, stop):
+                if shared:
                     if flat is not None:
                         p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = flat()
-                        f0x, f0z, _ = force(p0x, p0z, v0x, v0z)
-                        f1x, f1z, _ = force(p1x, p1z, v1x, v1z)
-                        forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
-                    elif plain:
-                        pos, vel = foot_state()
-                        (p0x, p0z), (p1x, p1z) = pos.tolist()
-                        (v0x, v0z), (v1x, v1z) = vel.tolist()
-                        f0x, f0z, _ = force(p0x, p0z, v0x, v0z)
-                        f1x, f1z, _ = force(p1x, p1z, v1x, v1z)
-                        forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
+                        f0x, f0z, fn0 = force(p0x, p0z, v0x, v0z, 0)
+                        f1x, f1z, fn1 = force(p1x, p1z, v1x, v1z, 1)
                     else:
                         pos, vel = foot_state()
-                        feet(pos, vel, forces)
+                        (p0x, p0z), (p1x, p1z) = pos.tolist()
+                        if plain:
+                            (v0x, v0z), (v1x, v1z) = vel.tolist()
+                            f0x, f0z, fn0 = force(p0x, p0z, v0x, v0z, 0)
+                            f1x, f1z, fn1 = force(p1x, p1z, v1x, v1z, 1)
+                        else:
+                            feet(pos, vel, forces)
+                            (f0x, f0z), (f1x, f1z) = forces.tolist()
+                            fn0, fn1 = f0x * nx + f0z * nz, f1x * nx + f1z * nz
+                    forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
                     if n == start:
                         grf[r] = forces
                     step(targets_pos[n], targets_vel[n], forces)
-                    if n == start and report_jf:
-                        jf[r] = joint_forces()
-            else:
-                for n in range(start, stop):
+                else:
                     step(targets_pos[n], targets_vel[n], None)
-                    (a, b), (c, d) = foot_grf().tolist()
-                    g00 += a / every
-                    g01 += b / every
-                    g10 += c / every
-                    g11 += d / every
-                    if n == start and report_jf:
+                    (f0x, f0z), (f1x, f1z) = foot_grf().tolist()
+                    g00 += f0x / every
+                    g01 += f0z / every
+                    g10 += f1x / every
+                    g11 += f1z / every
+                    fn0, fn1 = f0x * nx + f0z * nz, f1x * nx + f1z * nz
+                if n == start:
+                    if report_jf:
                         jf[r] = joint_forces()
+                    hi0 = lo0 = fn0
+                    hi1 = lo1 = fn1
+                    zh0 = zl0 = f0z
+                    zh1 = zl1 = f1z
+                else:
+                    if fn0 > hi0:
+                        hi0 = fn0
+                    elif fn0 < lo0:
+                        lo0 = fn0
+                    if fn1 > hi1:
+                        hi1 = fn1
+                    elif fn1 < lo1:
+                        lo1 = fn1
+                    if f0z > zh0:
+                        zh0 = f0z
+                    elif f0z < zl0:
+                        zl0 = f0z
+                    if f1z > zh1:
+                        zh1 = f1z
+                    elif f1z < zl1:
+                        zl1 = f1z
+                if (fn0 > thr) is not on0:
+                    if on0 is not None:
+                        d = (-(q0x * nx + q0z * nz), -(p0x * nx + p0z * nz)) if shared else (None, None)
+                        events.append((_crossing((n - 1) * dt + t_off, dt, pf0, fn0, thr, *d), 0,
+                                       -1 if on0 else 1))
+                    on0 = fn0 > thr
+                if (fn1 > thr) is not on1:
+                    if on1 is not None:
+                        d = (-(q1x * nx + q1z * nz), -(p1x * nx + p1z * nz)) if shared else (None, None)
+                        events.append((_crossing((n - 1) * dt + t_off, dt, pf1, fn1, thr, *d), 1,
+                                       -1 if on1 else 1))
+                    on1 = fn1 > thr
+                pf0, pf1 = fn0, fn1
+                if shared:
+                    q0x, q0z, q1x, q1z = p0x, p0z, p1x, p1z
+            n_max[r] = hi0, hi1
+            n_min[r] = lo0, lo1
+            z_max[r] = zh0, zh1
+            z_min[r] = zl0, zl1
+            if not shared:
                 grf[r] = ((g00, g01), (g10, g11))
                 g00 = g01 = g10 = g11 = 0.0
     except BaseException:
@@ -268,8 +371,16 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     return r + 1, None
 
 
-def _run_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_on_fall):
+def _run_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_on_fall,
+                    detail: GrfDetail, events: list):
     """Engines that integrate the program themselves, in chunks with fall checks."""
+    n_done, why = _advance_continuous(adapter, program, setup, t, q, qd, grf, jf, stop_on_fall)
+    switches = adapter.contact_switches() if hasattr(adapter, "contact_switches") else []
+    _sampled_detail(t[:n_done], grf[:n_done], setup.ground, switches, detail, events)
+    return n_done, why
+
+
+def _advance_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_on_fall):
     sample = float(t[1] - t[0]) if len(t) > 1 else setup.dt
     chunk = max(1, int(round(0.1 / sample)))
     check_every = max(1, int(round(CHECK_EVERY_S / sample)))
@@ -284,3 +395,45 @@ def _run_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_o
             if why is not None and stop_on_fall:
                 return n + 1, why
     return len(t), None
+
+
+def _sampled_detail(t: np.ndarray, grf: np.ndarray, ground: Ground, switches, detail: GrfDetail,
+                    events: list) -> None:
+    """Force extremes and contact events of a continuous engine, from its samples and its
+    contact switches ``(t s, foot, "on" | "off" | "peak", (F_x, F_z) N)``: the force just after
+    a touchdown, a lift-off, the force's peak after a touchdown.
+
+    Between these points the force is taken as linear; at a touchdown it may jump.
+    """
+    nx, nz = ground.normal
+    thr = detail.threshold
+    n = len(t)
+    for foot in (0, 1):
+        fz = grf[:, foot, 1]
+        fn = grf[:, foot, 0] * nx + fz * nz
+        pts = [(float(tt), 0, float(f), float(z)) for tt, f, z in zip(t, fn, fz, strict=True)]
+        for ts, f, kind, (sx, sz) in switches:
+            if f == foot:
+                if kind != "peak":
+                    pts.append((ts, 1, 0.0, 0.0))
+                if kind != "off":
+                    pts.append((ts, 2, sx * nx + sz * nz, sz))
+        pts.sort()
+        if n:
+            window = np.clip(np.searchsorted(t, [p[0] for p in pts], side="right") - 1, 0, n - 1)
+            hi = np.append(fn[1:], fn[-1])
+            detail.n_max[:n, foot] = np.maximum(fn, hi)
+            detail.n_min[:n, foot] = np.minimum(fn, hi)
+            hz = np.append(fz[1:], fz[-1])
+            detail.z_max[:n, foot] = np.maximum(fz, hz)
+            detail.z_min[:n, foot] = np.minimum(fz, hz)
+            for (_, kind, f, z), w in zip(pts, window, strict=True):
+                if kind:
+                    detail.n_max[w, foot] = max(detail.n_max[w, foot], f)
+                    detail.n_min[w, foot] = min(detail.n_min[w, foot], f)
+                    detail.z_max[w, foot] = max(detail.z_max[w, foot], z)
+                    detail.z_min[w, foot] = min(detail.z_min[w, foot], z)
+        for (ta, _, fa, _), (tb, _, fb, _) in zip(pts, pts[1:], strict=False):
+            if (fa > thr) != (fb > thr):
+                tc = ta if tb == ta else ta + (tb - ta) * (thr - fa) / (fb - fa)
+                events.append((tc, foot, 1 if fb > thr else -1))

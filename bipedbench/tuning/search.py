@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from bipedbench.contact import normal_terms
 from bipedbench.scenarios.gait import Gait, initial_state
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import BipedSpec, ContactParams, Ground
@@ -52,7 +53,8 @@ class BatchWalker:
             spec.segments()
         )
         self.M, self.g = spec.total_mass, spec.gravity
-        self.k, self.c, self.mu, self.v_eps = contact.k, contact.c, contact.mu, contact.v_eps
+        self.k, self.c, self.kd = normal_terms(contact)  # either normal law
+        self.mu, self.v_eps = contact.mu, contact.v_eps
         self.nx, self.nz = ground.normal
         self.n = len(gaits)
         self.A = np.array([gt.A for gt in gaits], float)
@@ -106,7 +108,8 @@ class BatchWalker:
         vx = xd + dfd * s + df * c * phd
         vz = zd - dfd * c + df * s * phd
         delta = -(px * nx + pz * nz)
-        fn = self.k * delta - self.c * (vx * nx + vz * nz)
+        vn = vx * nx + vz * nz
+        fn = delta * (self.k - self.kd * vn) - self.c * vn
         fn = np.where((delta > 0) & (fn > 0), fn, 0.0) * self.mask
         vt = vx * nz - vz * nx
         ft = -self.mu * fn * np.tanh(vt / self.v_eps)
@@ -268,7 +271,7 @@ def engine_steps(engine: str, scenario: Scenario, contact: str = "shared",
     from bipedbench.scenarios.driver import run
 
     rec = run(engine, scenario, contact, duration=duration, initial=initial)
-    return int(compute_metrics(rec)["steps"])
+    return int(compute_metrics(rec)["steps_total"])
 
 
 def search(scenario: Scenario, n_candidates: int = 2000, box: dict | None = None,

@@ -31,6 +31,7 @@ Gait file (``bipedbench/scenarios/data/gaits/<scenario>-<engine>-<contact>.toml`
 
 from __future__ import annotations
 
+import argparse
 import math
 import shlex
 import time
@@ -121,7 +122,7 @@ def walk_from(engine: str, scenario: Scenario, q0, qd0, contact: str = "shared",
     dur = (max_steps + 2) * scenario.gait.T_step
     rec = run(engine, scenario, contact, dt=dt, duration=dur, initial=(q0, qd0))
     m = compute_metrics(rec)
-    return int(m["steps"]), m["status"] in ("fell", "diverged"), rec
+    return int(m["steps_total"]), m["status"] in ("fell", "diverged"), rec
 
 
 def gait_from_section(mp: StepMap, s: np.ndarray, gait: Gait) -> Gait:
@@ -318,19 +319,23 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
     Returns (scenario with [gait], [contact] and [ground] applied, the [orbit] table).
     Start a run on the orbit with ``initial=(np.array(orbit["q0"]), np.array(orbit["qd0"]))``.
     """
-    import tomllib
-
     from bipedbench.config import build
-    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.errors import SpecError
+    from bipedbench.scenarios.scenario import load_scenario, read_gait_file
     from bipedbench.spec import ContactParams, Ground
 
     path = Path(path)
-    data = tomllib.loads(path.read_text())
+    data = read_gait_file(path)
     if scenario is None:
         scenario = load_scenario(path.stem.split("-")[0])
-    scen = replace(scenario, gait=build(Gait, data["gait"]),
-                   contact=build(ContactParams, data.get("contact", {})),
-                   ground=build(Ground, data.get("ground", {"slope": scenario.ground.slope})))
+    contact = data.get("contact", {})
+    try:
+        scen = replace(scenario, gait=build(Gait, data["gait"], "gait"),
+                       contact=build(ContactParams, contact, "contact"),
+                       ground=build(Ground, data.get("ground", {"slope": scenario.ground.slope}),
+                                    "ground"))
+    except SpecError as err:
+        raise err.with_source(str(path)) from None
     return scen, data.get("orbit", {})
 
 
@@ -355,26 +360,63 @@ __all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gaits_dir", "load_g
            "seed_search", "stored_gait", "stored_orbit", "tune", "walk_from", "write_gait"]
 
 
-def main(argv: list[str] | None = None) -> None:
+def _main_args(args: list[str]) -> dict[str, Any]:
+    """:func:`main`'s arguments checked: the scenario, the engine, the seed file, the
+    shared-law overrides (numbers) and ``engine_free`` (gait numbers); else a SpecError."""
+    from dataclasses import fields
+
+    from bipedbench.argtypes import UsageError, gait_fields, gait_file
+    from bipedbench.engines.registry import get_entry
+    from bipedbench.errors import SpecError
+    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.spec import ContactParams
+
+    if len(args) < 2:
+        raise SpecError("arguments", " ".join(args),
+                        "must be SCENARIO ENGINE [SEED_GAIT_TOML] [FIELD=VALUE ...]")
+    get_entry(args[1])
+    rest = [a for a in args[2:] if "=" not in a]
+    over = dict(a.split("=", 1) for a in args[2:] if "=" in a)
+    if len(rest) > 1:
+        raise SpecError("SEED_GAIT_TOML", " ".join(rest), "must be one file")
+    engine_free = over.pop("engine_free", "")
+    known = [f.name for f in fields(ContactParams) if f.type in (float, "float")]
+    contact: dict[str, float] = {}
+    for key, text in over.items():
+        if key not in known:
+            raise SpecError(key, text, f"must be engine_free or a shared-law field ({', '.join(known)})")
+        try:
+            contact[key] = float(text)
+        except ValueError:
+            raise SpecError(key, text, "must be a number") from None
+    try:
+        seed = gait_file("SEED_GAIT_TOML", seed=True)(rest[0]) if rest else None
+        free = gait_fields("engine_free")(engine_free).split(",") if engine_free else []
+    except argparse.ArgumentTypeError as err:
+        raise UsageError(str(err)) from None
+    return {"scenario": load_scenario(args[0]), "engine": args[1], "seed": seed,
+            "contact_overrides": contact or None, "engine_free": tuple(free)}
+
+
+def main(argv: list[str] | None = None) -> int:
     """``python -m bipedbench.tuning.tune SCENARIO ENGINE [SEED_GAIT_TOML] [FIELD=VALUE ...]``
     (the recorded regeneration command until the CLI's ``bipedbench tune`` wraps :func:`tune`).
     ``FIELD=VALUE`` overrides a shared-law parameter (e.g. ``v_eps=0.05``) after the seed;
-    ``engine_free=T_step`` sets :func:`tune`'s ``engine_free``."""
+    ``engine_free=T_step`` sets :func:`tune`'s ``engine_free``. Bad arguments: one line, status 2."""
     import sys
 
-    from bipedbench.scenarios.scenario import load_scenario
+    from bipedbench.errors import BipedbenchError
 
     args = sys.argv[1:] if argv is None else argv
-    scen_name, engine = args[0], args[1]
-    rest = [a for a in args[2:] if "=" not in a]
-    over = dict(a.split("=", 1) for a in args[2:] if "=" in a)
-    engine_free = tuple(f for f in over.pop("engine_free", "").split(",") if f)
-    seed = rest[0] if rest else None
-    tune(engine, load_scenario(scen_name), seed=seed, out="default",
-         command=f"python -m bipedbench.tuning.tune {' '.join(args)}",
-         contact_overrides={k: float(v) for k, v in over.items()} or None,
-         engine_free=engine_free)
+    try:
+        kw = _main_args(args)
+    except BipedbenchError as err:
+        print(f"bipedbench.tuning.tune: error: {err}", file=sys.stderr)
+        return 2
+    tune(kw.pop("engine"), kw.pop("scenario"), out="default",
+         command=f"python -m bipedbench.tuning.tune {' '.join(args)}", **kw)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

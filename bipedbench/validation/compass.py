@@ -748,39 +748,43 @@ def compass_report_section(results: list[dict[str, Any]] | str | Path | None = N
     spec_rigid = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
     header = ["engine", "k (N/m)", "step period (s)", "Δ period", "θ at impact (rad)", "Δ θ",
               "φ̇ trailing / landing after impact (rad/s)", "impact (ms)",
-              "Floquet multipliers (largest)", "max |λ|", "residual", "1 % check"]
+              "Floquet multipliers (largest)", "max |λ|", "orbit residual", "result"]
 
-    def rigid_row(name: str, c: RigidCycle) -> list[str]:
+    def rigid_row(name: str, c: RigidCycle, what: str) -> list[str]:
         return [name, "rigid", _fmt(c.period), _pct(c.period / pub.period - 1), _fmt(c.theta),
                 _pct(c.theta / pub.theta - 1), f"{c.post[2]:.3f} / {c.post[3]:.3f}", "0",
                 ", ".join(f"{m:.3f}".strip("()") for m in c.multipliers),
-                _fmt(c.max_multiplier, ".3f"), _fmt(c.residual, ".1e"), "published"]
+                _fmt(c.max_multiplier, ".3f"), _fmt(c.residual, ".1e"), what]
 
-    rows = [rigid_row("published model (Goswami et al. 1998)", pub),
-            rigid_row("rigid, exactly this spec", spec_rigid)]
-    cyc = [r for r in results if r.get("kind") == "cycle"]
-    sweep = sorted([r for r in results if r.get("kind") in ("cycle", "sweep")],
-                   key=lambda r: (str(r.get("engine")), float(r.get("k") or 0)))
-    for group in (cyc, sweep):
-        for r in group:
-            post = r.get("post_rates") or (math.nan, math.nan)
-            rows.append([
-                r.get("engine", "?") + ("" if r.get("kind") == "cycle" else " (sweep)"),
-                _fmt(r.get("k"), ".0e"), _fmt(r.get("period")), _pct(r.get("period_rel")),
-                _fmt(r.get("theta")), _pct(r.get("theta_rel")),
-                f"{_fmt(post[0], '.3f')} / {_fmt(post[1], '.3f')}",
-                _fmt(1e3 * r["impact_duration"], ".1f") if r.get("impact_duration") else "—",
-                _mults(r), _fmt(r.get("max_multiplier"), ".3f"), _fmt(r.get("residual"), ".1e"),
-                ("pass" if r.get("pass") else "fail") if r.get("status") != "unavailable"
-                else "unavailable",
-            ])
+    def result(r: dict[str, Any]) -> str:
+        if r.get("status") in ("unavailable", "failed"):
+            return str(r["status"]) + (f": {r['reason']}" if r.get("reason") else "")
+        if not r.get("converged"):
+            return "no periodic gait (residual ≥ 5e-3)"
+        return "within 1 %" if r.get("pass") else "period or θ off by more than 1 %"
+
+    rows = [rigid_row("published model (Goswami et al. 1998)", pub, "the yardstick"),
+            rigid_row("rigid, exactly this spec", spec_rigid, "rigid model, no engine")]
+    unique = {(r.get("kind") != "cycle", str(r.get("engine")), float(r.get("k") or 0)): r
+              for r in results if r.get("kind") in ("cycle", "sweep")}
+    for _, r in sorted(unique.items(), key=lambda item: item[0]):
+        post = r.get("post_rates") or (math.nan, math.nan)
+        rows.append([
+            r.get("engine", "?") + ("" if r.get("kind") == "cycle" else " (sweep)"),
+            _fmt(r.get("k"), ".0e"), _fmt(r.get("period")), _pct(r.get("period_rel")),
+            _fmt(r.get("theta")), _pct(r.get("theta_rel")),
+            f"{_fmt(post[0], '.3f')} / {_fmt(post[1], '.3f')}",
+            _fmt(1e3 * r["impact_duration"], ".1f") if r.get("impact_duration") else "—",
+            _mults(r), _fmt(r.get("max_multiplier"), ".3f"), _fmt(r.get("residual"), ".1e"), result(r),
+        ])
     note = (f"Passive compass gait, {SLOPE_DEG:g}° downhill, m_H = 10 kg, m = 5 kg, a = b = 0.5 m. "
             f"Published values: {PUBLISHED['values_note']}. Source: {PUBLISHED['source']}. "
             "Engines: shared contact law (stiff, restitution ≈ 0, a foot may touch down only "
             "ahead of the other: the scuffing treatment), dt = 1e-4 s; periodic gait by "
             "shooting on the touchdown section; θ = half inter-leg angle at touchdown; rates "
             "after impact taken when the landing foot has stopped; Δ relative to the published "
-            "model; check: |Δ| ≤ 1 % for period and θ. Sweep rows: the same gait at other "
-            "stiffnesses (damping ∝ √k), fixed-point iteration only (no multipliers).")
+            "model; result: within 1 % when |Δ period| and |Δ θ| ≤ 1 % on an orbit of residual "
+            "< 5e-3 (the largest component of the section state's return error). Sweep rows: the "
+            "same gait at other stiffnesses (damping ∝ √k), fixed-point iteration only (no multipliers).")
     return {"id": "compass-gait", "title": "Validation: the passive compass gait (published)",
             "note": note, "header": header, "rows": rows}
