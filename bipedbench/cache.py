@@ -18,8 +18,9 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from bipedbench.io import atomic_write
 from bipedbench.scenarios.driver import Recording
-from bipedbench.trial import atomic_write, clear_trial_files, save_trial
+from bipedbench.trial import clear_trial_files, save_trial
 
 ROW_KEYS = ("engine", "scenario", "contact", "status")  #: the keys every result row has, as str
 RAN_KEYS = ("dt", "sample_dt", "duration")  #: numbers every row of a trial that ran has

@@ -257,7 +257,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from bipedbench.validation.compass import ENGINES, compass_report_section, run_compass_validation
 
     engines = args.engines.split(",") if args.engines else ENGINES
-    rows = run_compass_validation(engines, Path(args.out), workers=args.workers)
+    rows = run_compass_validation(engines, Path(args.out), workers=args.workers, force=args.force)
     section = compass_report_section(rows)
     print(section["title"])
     print(" | ".join(section["header"]))
@@ -386,6 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated (default: all)")
     _workers_arg(p)
     p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
+    p.add_argument("--force", action="store_true", help="recompute the pieces cached under OUT/compass/")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")

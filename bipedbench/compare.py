@@ -23,6 +23,7 @@ from bipedbench.cache import load_determinism, load_trial, store_determinism, st
 from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.errors import BipedbenchError, SpecError
+from bipedbench.io import atomic_write
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
@@ -36,7 +37,7 @@ from bipedbench.scenarios.scenario import (
 )
 from bipedbench.spec import spec_hash
 from bipedbench.sweeps import stored_sweeps
-from bipedbench.trial import atomic_write, run_trial, trajectory_digest
+from bipedbench.trial import run_trial, trajectory_digest
 
 DETERMINISM_S = 0.5  #: s, length of the two runs that measure each engine's determinism
 ID_COLUMNS = ["engine", "engine_version", "scenario", "contact", "dt", "spec_hash", "status"]
@@ -196,28 +197,34 @@ def _same_gait_section(rows: list[dict[str, Any]], payloads: dict[str, dict[str,
 
 
 def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Each trial's own stored periodic orbit (where its gait came from a tuned gait file)."""
-    from bipedbench.tuning.tune import gaits_dir
+    """Each engine's own stored periodic orbit for each trial's scenario and contact mode."""
+    from bipedbench.tuning.tune import gait_path
 
     table = []
     for row in rows:
-        path = gaits_dir() / str(row.get("gait_source") or "").partition(" ")[0]
-        if not path.is_file() or path.suffix != ".toml":
+        if row.get("scenario") is None:
             continue
+        path = gait_path(str(row["scenario"]), str(row["engine"]), str(row["contact"]))
         try:
-            data = read_gait_file(path)
+            data = read_gait_file(path) if path.is_file() else None
         except BipedbenchError:
+            data = None
+        if data is None:
             continue
         orbit, gait = data.get("orbit", {}), data.get("gait", {})
+        section = ", ".join(f"{v:.5g}" for v in orbit.get("section", []))
         table.append([row["engine"], row["scenario"], row["contact"], path.name,
                       gait.get("T_step"), orbit.get("residual"), orbit.get("max_multiplier"),
-                      "yes" if orbit.get("stable") else "no", orbit.get("steps_walked")])
-    return {"id": "orbits", "title": "Each trial's periodic orbit",
-            "note": "The stored periodic orbit each trial started on (bipedbench tune): its "
-                    "clock period T_step (s), shooting residual, largest |Floquet multiplier| "
-                    "(stable when < 1) and the steps it walked when it was tuned.",
+                      "yes" if orbit.get("stable") else "no", orbit.get("steps_walked"),
+                      f"({section})" if section else "–"])
+    return {"id": "orbits", "title": "Each engine's own periodic orbit",
+            "note": "The periodic orbit stored for each engine, scenario and contact mode "
+                    "(bipedbench tune): its clock period T_step (s), shooting residual, largest "
+                    "|Floquet multiplier| (stable when < 1), the steps it walked when it was "
+                    "tuned, and its section state (h m, φ0 rad, φ1 rad, ẋ m/s, ż m/s, φ̇0 rad/s, "
+                    "φ̇1 rad/s). Under --gait auto each trial starts on it.",
             "header": ["engine", "scenario", "contact", "gait file", "T_step s", "residual",
-                       "max |multiplier|", "stable", "steps walked"],
+                       "max |multiplier|", "stable", "steps walked", "section state"],
             "rows": table}
 
 
@@ -279,6 +286,8 @@ def compare(
                      "reason": reason})
     rows.sort(key=lambda r: (str(r.get("scenario")), r.get("engine") != "reference",
                              str(r.get("engine")), str(r.get("contact"))))
+    # sets each row's divergence_step before the tables are written
+    same_gait = [_same_gait_section(rows, payloads)] if gait == "reference" else []
     wide = pd.DataFrame(rows)
     with _writing(out / "results.parquet"):
         atomic_write(out / "results.parquet", lambda p: tidy(rows).to_parquet(p, index=False))
@@ -305,8 +314,7 @@ def compare(
                  for d in determinism],
     }
     sweeps, broken = stored_sweeps(out)
-    sections = [*([_same_gait_section(rows, payloads)] if gait == "reference" else []),
-                _orbits_section(rows), det_section, *_compass_section(out),
+    sections = [*same_gait, _orbits_section(rows), det_section, *_compass_section(out),
                 *(_broken_section(p, f"Sweep {p.stem}", why) for p, why in broken.items())]
     with _writing(out / "index.html", "; the results tables are written"):
         report = write_report(out, rows, payloads, settings, extra_sections=sections,

@@ -51,10 +51,6 @@ def nonnegative(hi: float | None = None, unit: str = "") -> Rule:
                 lambda v: math.isfinite(v) and 0 <= v <= hi)
 
 
-def finite() -> Rule:
-    return Rule("must be a finite number", math.isfinite)
-
-
 def within(lo: float, hi: float, unit: str = "") -> Rule:
     u = f" {unit}" if unit else ""
     if lo == -hi:

@@ -24,11 +24,6 @@ X, Z, PHI0, PHI1, KNEE0, KNEE1, ANKLE0, ANKLE1 = range(NQ)
 PRESCRIBED = (KNEE0, KNEE1, ANKLE0, ANKLE1)
 
 
-def foot_distance(q: np.ndarray, leg: int, s0: float) -> float:
-    """m, distance of the foot of ``leg`` from the hip."""
-    return s0 + q[KNEE0 + leg] + q[ANKLE0 + leg]
-
-
 def feet_flat(
     x: float, z: float, p0: float, p1: float, s_0: float, s_1: float,
     xd: float, zd: float, w0: float, w1: float, sd_0: float, sd_1: float,

@@ -158,7 +158,7 @@ def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: in
         rows += _tuned_slope_points()
     result = {"name": name, "x": x_name, "y": ys, "rows": rows}
     if out is not None:
-        from bipedbench.trial import atomic_write
+        from bipedbench.io import atomic_write
 
         path = Path(out) / "sweeps" / f"{name}.json"
         atomic_write(path, lambda p: p.write_text(json.dumps(result, indent=1, default=str)))

@@ -5,8 +5,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +14,7 @@ from bipedbench.config import to_dict
 from bipedbench.engines.base import mode_capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import EngineUnavailable
+from bipedbench.io import atomic_write
 from bipedbench.reports.metrics import analyze, compute_metrics, trajectory_frame
 from bipedbench.scenarios.driver import Recording, run
 from bipedbench.scenarios.scenario import Scenario
@@ -88,20 +87,6 @@ def clear_trial_files(out: Path) -> None:
     """Remove a previous trial's files from ``out``, so that none is left beside a new one."""
     for name in TRIAL_FILES:
         (out / name).unlink(missing_ok=True)
-
-
-def atomic_write(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_trial(out: Path, row: dict[str, Any], rec: Recording | None) -> None:

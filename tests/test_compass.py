@@ -75,6 +75,22 @@ def test_impact_conserves_angular_momentum(published):
     assert (m._foot_jac((q[2], q[3]), 0) @ qd_plus) @ n > 0
 
 
+@pytest.mark.parametrize("leg", [None, 0])
+def test_impact_conserves_angular_momentum_with_leg_inertia(published, leg):
+    """Legs with their own inertia (two bodies per leg, I > 0): the walker's angular momentum
+    about the landing point, and the trailing leg's about the hip, are conserved exactly."""
+    m = RigidCompass(10.0, 1.0, ((3.0, 0.3, 0.05), (2.0, 0.8, 0.02)))
+    qd_minus, qd_plus = m.impact(published.pre)
+    q, _ = m.full_velocity(published.pre)
+    about = q[:2] + (m.L * np.array([math.sin(q[3]), -math.cos(q[3])]) if leg is None else 0.0)
+    h_before = m.angular_momentum(q, qd_minus, about, leg=leg)
+    h_after = m.angular_momentum(q, qd_plus, about, leg=leg)
+    assert abs(h_after - h_before) <= 1e-12 * abs(h_before)
+    # the legs' spin is part of it: without it the momentum would not be conserved
+    spin = sum(b[2] for b in m.bodies) * (qd_plus - qd_minus)[2:]
+    assert abs(spin.sum() if leg is None else spin[0]) > 1e-3
+
+
 def test_swing_conserves_energy(published):
     m = RigidCompass.published()
     ps = float(published.x[0])
@@ -140,3 +156,52 @@ def test_every_engine_finds_the_passive_gait(engine, published):
     assert cyc.converged, cyc.reason
     assert cyc.period == pytest.approx(published.period, rel=TOLERANCE)
     assert cyc.theta == pytest.approx(published.theta, rel=TOLERANCE)
+
+
+def _fake_task(piece):
+    """A piece's row without an engine."""
+    return {"engine": piece.engine, "k": piece.k, "kind": piece.kind, "status": "ok",
+            "converged": True, "period": 0.74, "theta": 0.27}
+
+
+def test_pieces_are_cached_by_key(tmp_path, monkeypatch):
+    """A rerun reads every piece from its cache file, --force recomputes, and a different
+    engine version is a different key."""
+    from tqdm import tqdm
+
+    from bipedbench.validation import compass
+
+    monkeypatch.setattr(compass, "_task", _fake_task)
+    pieces = [compass.Piece("mujoco", 1e6, "cycle"), compass.Piece("dart", 1e5, "sweep")]
+    versions = {"mujoco": "1", "dart": "2"}
+
+    def run(force=False, v=versions):
+        with tqdm(total=len(pieces), disable=True) as bar:
+            return compass.run_pieces(pieces, tmp_path, v, bar, workers=1, force=force)
+
+    first = run()
+    assert [r["cached"] for r in first] == [False, False]
+    assert [r["engine"] for r in first] == ["mujoco", "dart"]
+    assert [r["cached"] for r in run()] == [True, True]
+    assert len(list((tmp_path / compass.CACHE_DIR).glob("*.json"))) == 2
+    assert [r["cached"] for r in run(force=True)] == [False, False]
+    assert [r["cached"] for r in run(v={"mujoco": "1", "dart": "3"})] == [True, False]
+
+
+def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
+    """A cycle stored as a gait file fits the compass-gait scenario by content, and `--gait FILE`
+    starts the run on its touchdown state."""
+    from bipedbench.scenarios.scenario import _content_mismatch, read_gait_file, with_tuned_gait
+    from bipedbench.validation.compass import store_cycle_gaits
+
+    s = seed_section(published, scen)
+    row = {"engine": "mujoco", "k": scen.contact.k, "kind": "cycle", "converged": True,
+           "s": list(s), "residual": 1e-3, "multipliers": [(0.5, 0.1), (0.5, -0.1)],
+           "max_multiplier": 0.51, "period": 0.74, "theta": 0.27, "step_length": 0.53}
+    (path,) = store_cycle_gaits([row, {**row, "converged": False, "engine": "dart"}], tmp_path)
+    assert path.name == "compass-gait-mujoco-shared.toml"
+    assert _content_mismatch(scen, "compass-gait", read_gait_file(path)) is None
+    run_scen = with_tuned_gait(scen, "mujoco", "shared", str(path))
+    q, qd = EngineCompassMap("mujoco", scen).state(s)
+    assert np.allclose(run_scen.initial.q, q) and np.allclose(run_scen.initial.qd, qd)
+    assert run_scen.dt == scen.dt and run_scen.gait == scen.gait

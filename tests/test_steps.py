@@ -117,3 +117,20 @@ def test_touchdowns_agree_across_engines_within_one_engine_step():
         for metric in ("step_period_s", "step_length_m"):
             assert m[metric] == pytest.approx(ref_m[metric], rel=1e-3), (engine, metric)
         assert abs(m["theta_td_rad"] - ref_m["theta_td_rad"]) < 1e-3
+
+
+def test_compare_on_the_reference_gait_reports_divergence_steps(tmp_path):
+    from bipedbench.compare import compare
+
+    if "mujoco" not in available():
+        pytest.skip("mujoco not installed")
+    assert compare(engines="reference,mujoco", scenarios="level", contacts="shared", out=tmp_path,
+                   duration=4.0, workers=2, gait="reference") == 0
+    tidy = pd.read_parquet(tmp_path / "results.parquet")
+    mj = tidy[(tidy.engine == "mujoco") & (tidy.metric == "divergence_step")]
+    assert len(mj) == 1 and mj.value.iloc[0] >= 0
+    steps = pd.read_parquet(tmp_path / "steps.parquet")
+    assert set(steps.engine) == {"reference", "mujoco"}
+    assert set(steps.gait_source) == {"level-reference-shared.toml"}
+    html = (tmp_path / "index.html").read_text()
+    assert 'id="same-gait"' in html and "level-mujoco-shared.toml" in html  # its own orbit beside

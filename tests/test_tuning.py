@@ -12,7 +12,7 @@ from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 from bipedbench.tuning.basic_motion import _simulate
 from bipedbench.tuning.stepmap import StepMap, swap
-from bipedbench.tuning.tune import gait_path, load_gait
+from bipedbench.tuning.tune import TuneResult, gait_path, gait_toml, load_gait, stored_orbit, write_gait
 
 LEVEL_REF = gait_path("level", "reference", "shared")
 
@@ -33,6 +33,23 @@ def test_gait_file_is_a_valid_orbit_record(level_orbit):
     assert len(orbit["multipliers_re"]) == len(orbit["multipliers_im"]) == 7
     mods = np.hypot(orbit["multipliers_re"], orbit["multipliers_im"])
     assert math.isclose(max(mods), orbit["max_multiplier"], rel_tol=1e-9)
+
+
+def test_write_gait_reads_back_what_it_wrote(level_orbit, tmp_path):
+    scen, orbit = level_orbit
+    o = stored_orbit(scen, orbit)
+    res = TuneResult(scen, o, orbit["engine"], orbit["contact"], orbit["dt"], None,
+                     orbit["steps_walked"], dict(zip(orbit["push_mps"], orbit["push_steps"], strict=True)),
+                     command=orbit["command"], initial=(np.array(orbit["q0"]), np.array(orbit["qd0"])))
+    path = write_gait(res, tmp_path / "level-reference-shared.toml")
+    assert path.read_text().startswith("# tuned gait: scenario level, engine reference, shared contact\n"
+                                       f"# regenerate: {orbit['command']}\n\n[gait]\n")
+    scen2, orbit2 = load_gait(path)
+    assert scen2 == scen
+    assert orbit2 == {**orbit, "steps_before_fall": -1, "max_multiplier": o.max_multiplier,
+                      "stable": o.stable}
+    assert gait_toml({"orbit": {"x": math.nan, "n": np.int64(3)}}) == 'x = "nan"\nn = 3\n'.join(
+        ["[orbit]\n", ""])
 
 
 def test_step_map_returns_the_stored_orbit(level_orbit):

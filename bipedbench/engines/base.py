@@ -20,6 +20,10 @@ mode, dt). The gait driver then only ever calls:
 
 Optional methods (the driver and the benchmark use them when present; "n/a" otherwise):
 
+* ``foot_state_lag``: a class attribute, the time of ``foot_state()`` after the start of the
+  step, in steps (default 0; pymunk's end-of-step position: 1). The driver times the shared
+  force, and with it the contact events, by it.
+
 * ``foot_state_flat()``: the numbers of ``foot_state()`` as a tuple of 8 plain Python
   floats ``(p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)``, bit-identical to it. The stepped
   driver then evaluates the shared law without building and unpacking two arrays per step
@@ -66,11 +70,6 @@ class Capability:
     NATIVE_2D = "native_2d"  #: a 2D engine (no plane constraint needed)
     CONTINUOUS = "continuous"  #: integrates a whole program at once (``simulate``)
     DETERMINISTIC = "deterministic"  #: identical runs are bit-identical
-
-    ALL: ClassVar[tuple[str, ...]] = (
-        SHARED_CONTACT, NATIVE_CONTACT, NATIVE_COMPLIANT, NO_CONTACT, FIXED_HIP,
-        JOINT_FORCES, NATIVE_2D, CONTINUOUS, DETERMINISTIC,
-    )
 
 
 def mode_capability(mode: str) -> str:

@@ -156,6 +156,8 @@ class PymunkEngine:
     """The biped in pymunk; see the module docstring for every mapping."""
 
     name = "pymunk"
+    #: foot_state() is the end-of-step position: the shared force acts one dt after the step's start
+    foot_state_lag = 1.0
     capabilities = frozenset({
         Capability.SHARED_CONTACT,
         Capability.NATIVE_CONTACT,

@@ -346,7 +346,7 @@ def render(
 
 def write_report(out: Path, rows, payloads, settings, **kw) -> Path:
     """Write ``out/index.html`` atomically and return its path."""
-    from bipedbench.trial import atomic_write
+    from bipedbench.io import atomic_write
 
     html = render(rows, payloads, settings, **kw)
     path = out / "index.html"

@@ -236,8 +236,9 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     reference reports it), in native mode the mean of the engine's force over the
     interval up to the next sample (so impulsive rigid contacts keep their impulse). Every
     step's normal and vertical force feed the sample window's extremes and the contact
-    events (``detail``, ``events``): in shared mode the force acts from the step's start
-    state, in native mode it is the engine's force over the step, timed at its middle.
+    events (``detail``, ``events``): in shared mode the force acts from the state
+    ``foot_state()`` gives (the step's start, or ``foot_state_lag`` steps later), in native
+    mode it is the engine's force over the step, timed at its middle.
 
     Written for speed (the harness is benchmarked against a bare engine loop,
     :mod:`bipedbench.bench`): one outer iteration per sample, methods bound once, the law
@@ -268,7 +269,8 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     on0 = on1 = None  # whether each foot's normal force exceeds thr (None before the first step)
     pf0 = pf1 = 0.0  # the previous step's normal forces, N
     q0x = q0z = q1x = q1z = 0.0  # the previous step's foot positions (shared), m
-    t_off = 0.0 if shared else 0.5 * dt  # when a step's force acts, from the step's start
+    # when a step's force acts, from the step's start
+    t_off = getattr(adapter, "foot_state_lag", 0.0) * dt if shared else 0.5 * dt
     g00 = g01 = g10 = g11 = 0.0  # native: running sums of foot_grf() / every over a sample
     r = -1
     try:

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import brentq
 
+from bipedbench.scenarios.driver import FALL_LEG_ANGLE
 from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 
@@ -107,7 +108,7 @@ def _simulate(spec: BipedSpec, ground: Ground, contact: ContactParams, theta: fl
             f = prev_height / (prev_height - height)
             t_land = t + f * dt
             return BasicMotion(theta, alpha, v, t_land, float(ph1), float(ph0), max_pen, mid)
-        if not np.all(np.isfinite(y_new)) or abs(ph0) > 1.2 or abs(ph1) > 1.5:
+        if not np.all(np.isfinite(y_new)) or abs(ph0) > FALL_LEG_ANGLE or abs(ph1) > 1.5:
             break
         prev_height = height if passed else None
         y = y_new

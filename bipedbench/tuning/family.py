@@ -131,7 +131,7 @@ def stored_family() -> dict[str, Any] | None:
 
 
 def main() -> None:
-    from bipedbench.trial import atomic_write
+    from bipedbench.io import atomic_write
 
     fam = slope_family()
     atomic_write(family_path(), lambda p: p.write_text(json.dumps(fam, indent=1)))

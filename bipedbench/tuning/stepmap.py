@@ -30,8 +30,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from bipedbench.scenarios.driver import FALL_HIP_HEIGHT, FALL_LEG_ANGLE, fall_reason
 from bipedbench.scenarios.gait import Gait, JointProgram
 from bipedbench.scenarios.scenario import Scenario
+from bipedbench.spec import Ground
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
 
 SECTION_NAMES = ("h", "phi0", "phi1", "xd", "zd", "phi0d", "phi1d")
@@ -41,12 +43,9 @@ NS = len(SECTION_NAMES)
 REFERENCE_SAMPLES = 64
 
 
-def fallen(q: np.ndarray, ground) -> bool:
-    """The driver's fall test (hip below 0.6 m from the ground, a leg beyond 1.2 rad, NaN)."""
-    if not np.all(np.isfinite(q)):
-        return True
-    nx, nz = ground.normal
-    return bool(q[X] * nx + q[Z] * nz < 0.6 or abs(q[PHI0]) > 1.2 or abs(q[PHI1]) > 1.2)
+def fallen(q: np.ndarray, ground: Ground) -> bool:
+    """The driver's fall test (:func:`~bipedbench.scenarios.driver.fall_reason`)."""
+    return fall_reason(q, ground) is not None
 
 
 def swap(s: np.ndarray) -> np.ndarray:
@@ -117,14 +116,6 @@ class StepMap:
         self.slide_q_offset = (rec.q[-1, KNEE0:] - jp)[rel]
         self.slide_qd_offset = (rec.qd[-1, KNEE0:] - jv)[rel]
         return self
-
-    def with_gait(self, **changes: float) -> StepMap:
-        """The same map for a gait with some fields changed (e.g. psi, T_step)."""
-        scen = replace(self.scenario, gait=replace(self.scenario.gait, **changes))
-        base_dt = self.scenario.dt
-        mp = StepMap(self.engine, scen, self.contact, base_dt, self.n_per_step, self.rtol)
-        mp.slide_q_offset, mp.slide_qd_offset = self.slide_q_offset, self.slide_qd_offset
-        return mp
 
     # --- section <-> full state ----------------------------------------------------------
     def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -210,7 +201,7 @@ class StepMap:
             return list(pool.map(self.step, list(S)))
 
     def _many_batch(self, S: np.ndarray, gaits: list[Gait] | None = None) -> list[StepResult]:
-        from bipedbench.tuning.search import FALL_HIP, FALL_LEG, BatchWalker
+        from bipedbench.tuning.search import BatchWalker
 
         m = len(S)
         gaits = gaits or [self.scenario.gait] * m
@@ -230,8 +221,8 @@ class StepMap:
             q1[:4], qd1[:4] = Y1[:4, j], Y1[4:, j]
             s1 = swap(self.section(q1, qd1))
             adv = (Y1[0, j] - Y0[0, j]) * tx + (Y1[1, j] - Y0[1, j]) * tz
-            ok = bool(np.all(np.isfinite(s1)) and s1[0] > FALL_HIP
-                      and abs(s1[1]) < FALL_LEG and abs(s1[2]) < FALL_LEG)
+            ok = bool(np.all(np.isfinite(s1)) and s1[0] > FALL_HIP_HEIGHT
+                      and abs(s1[1]) < FALL_LEG_ANGLE and abs(s1[2]) < FALL_LEG_ANGLE)
             out.append(StepResult(s1, float(adv), ok, "batch"))
         return out
 

@@ -35,12 +35,14 @@ import argparse
 import math
 import shlex
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import Scenario
@@ -261,19 +263,27 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
 
 
 # --- the gait file ---------------------------------------------------------------------------
-def _toml_value(v: Any) -> str:
+def _toml_safe(v: Any) -> Any:
+    """``v`` as a TOML value: numpy to Python, a non-finite float as the string "nan" or "inf"."""
     if isinstance(v, bool):
-        return "true" if v else "false"
+        return v
     if isinstance(v, (int, np.integer)):
-        return str(int(v))
+        return int(v)
     if isinstance(v, (float, np.floating)):
         v = float(v)
-        return repr(v) if math.isfinite(v) else ('"nan"' if math.isnan(v) else '"inf"')
+        return v if math.isfinite(v) else ("nan" if math.isnan(v) else "inf")
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return v
     if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return [_toml_safe(x) for x in v]
     raise TypeError(f"cannot write {type(v)} to TOML")
+
+
+def gait_toml(tables: dict[str, dict[str, Any]], comments: Sequence[str] = ()) -> str:
+    """A gait file's text: ``comments`` as leading ``#`` lines, then the tables (tomli_w)."""
+    body = tomli_w.dumps({name: {k: _toml_safe(v) for k, v in table.items()}
+                          for name, table in tables.items()})
+    return "".join(f"# {c}\n" for c in comments) + ("\n" if comments else "") + body
 
 
 def write_gait(res: TuneResult, path: str | Path) -> Path:
@@ -298,18 +308,11 @@ def write_gait(res: TuneResult, path: str | Path) -> Path:
         "q0": [float(x) for x in q0], "qd0": [float(x) for x in qd0],
         "command": res.command,
     }
-    lines = [f"# tuned gait: scenario {sc.name}, engine {res.engine}, {res.contact} contact",
-             f"# regenerate: {res.command}", ""]
-    lines.append("[gait]")
-    for k, v in asdict(sc.gait).items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    lines += ["", "[contact]"]
-    for k, v in asdict(sc.contact).items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    lines += ["", "[ground]", f"slope = {_toml_value(sc.ground.slope)}", "", "[orbit]"]
-    for k, v in orbit.items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    path.write_text("\n".join(lines) + "\n")
+    tables = {"gait": asdict(sc.gait), "contact": asdict(sc.contact),
+              "ground": {"slope": sc.ground.slope}, "orbit": orbit}
+    comments = [f"tuned gait: scenario {sc.name}, engine {res.engine}, {res.contact} contact",
+                f"regenerate: {res.command}"]
+    path.write_text(gait_toml(tables, comments), encoding="utf-8")
     return path
 
 
@@ -349,15 +352,8 @@ def stored_orbit(scenario: Scenario, orbit: dict) -> Orbit:
                  engine=orbit["engine"])
 
 
-def stored_gait(scenario_name: str, engine: str, contact: str = "shared"
-                ) -> tuple[Scenario, dict] | None:
-    """The package's tuned gait for (scenario, engine, contact), or None."""
-    p = gait_path(scenario_name, engine, contact)
-    return load_gait(p) if p.exists() else None
-
-
-__all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gaits_dir", "load_gait",
-           "seed_search", "stored_gait", "stored_orbit", "tune", "walk_from", "write_gait"]
+__all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gait_toml", "gaits_dir", "load_gait",
+           "seed_search", "stored_orbit", "tune", "walk_from", "write_gait"]
 
 
 def _main_args(args: list[str]) -> dict[str, Any]:

@@ -41,9 +41,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
+import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,7 +51,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from bipedbench.scenarios.scenario import Scenario, load_scenario
-from bipedbench.spec import BipedSpec
+from bipedbench.spec import BipedSpec, spec_hash
 from bipedbench.state import NQ, PHI0, PHI1, X, Z
 
 SCENARIO = "compass-gait"
@@ -247,8 +246,8 @@ class RigidCompass:
         h = 0.0
         for m, r, v, inertia, omega in parts:
             rr = r - about
-            # x forward, z up: ω about +y is clockwise in x–z; use the planar cross r × v
-            h += m * (rr[0] * v[1] - rr[1] * v[0]) - inertia * omega
+            # the planar cross r × v, plus the body's spin: φ̇ > 0 turns a leg counter-clockwise
+            h += m * (rr[0] * v[1] - rr[1] * v[0]) + inertia * omega
         return h
 
     # --- the step map on the post-impact section ---------------------------------------------
@@ -346,6 +345,8 @@ class RigidCompass:
 # =============================================================================================
 # The same gait in an engine (shared contact law, touchdown = "ahead")
 # =============================================================================================
+HORIZON = 0.85  #: s, simulated per step-map evaluation: the step period (0.74 s) and a margin
+MAX_HORIZON = 2.0  #: s, the longest simulated when looking for the next touchdown
 SECTION = ("h", "phi_stance", "phi_landing", "xd", "zd", "phid_stance", "phid_landing")
 
 
@@ -380,9 +381,9 @@ class EngineCompassMap:
     bracket its δ = 0 crossing.
     """
 
-    def __init__(self, engine: str, scenario: Scenario, horizon: float = 1.0):
+    def __init__(self, engine: str, scenario: Scenario, horizon: float = HORIZON):
         self.engine, self.scenario = engine, scenario
-        self.horizon = horizon  #: s, simulated per evaluation (must exceed the step period)
+        self.horizon = horizon  #: s, simulated per evaluation (doubled when the step is longer)
         spec, ground = scenario.body, scenario.ground
         self.s0 = spec.foot_offset
         self.n = np.array(ground.normal)
@@ -416,7 +417,9 @@ class EngineCompassMap:
         vz = qd[:, Z] - sd * np.cos(phi) + s * np.sin(phi) * phid
         return vx * self.n[0] + vz * self.n[1]
 
-    def step(self, s: np.ndarray) -> StepOutcome:
+    def step(self, s: np.ndarray, horizon: float | None = None) -> StepOutcome:
+        """One step from section state s, simulating ``horizon`` s (default: the map's), twice
+        as long when the next touchdown is not within it."""
         from scipy.optimize import brentq
 
         from bipedbench.scenarios.driver import run
@@ -428,7 +431,8 @@ class EngineCompassMap:
             return StepOutcome(nan, False, "stance foot not in the ground at the section")
         dt = self.scenario.dt
         wall = time.perf_counter()
-        rec = run(self.engine, self.scenario, "shared", initial=(q0, qd0), duration=self.horizon,
+        horizon = horizon or self.horizon
+        rec = run(self.engine, self.scenario, "shared", initial=(q0, qd0), duration=horizon,
                   stop_on_fall=False, record_dt=dt)
         wall = time.perf_counter() - wall
         if rec.status in ("failed", "diverged"):
@@ -441,6 +445,8 @@ class EngineCompassMap:
         n_lo = int(off[0]) + 1
         on = np.nonzero(fn[n_lo:, 0] > 0)[0]
         if not len(on):
+            if horizon < MAX_HORIZON:
+                return self.step(s, min(2 * horizon, MAX_HORIZON))
             return StepOutcome(nan, False, "no next touchdown within the horizon", wall_s=wall)
         n_td = n_lo + int(on[0])
         bounces = int(np.count_nonzero((fn[1:n_td, 1] > 0) & (fn[:n_td - 1, 1] <= 0)))
@@ -538,48 +544,56 @@ def expand_section(u: np.ndarray, scenario: Scenario) -> np.ndarray:
 FD_STEPS = {"reference": (0.1, 1e-5, 1e-5), "stepped": (0.25, 3e-3, 1e-2)}
 
 
+def _fd_steps(u: np.ndarray, fd: tuple[float, float, float]) -> np.ndarray:
+    """Finite-difference steps of the 6 reduced coordinates (m, rad, m/s, m/s, rad/s, rad/s)."""
+    return np.array([fd[0] * u[0], fd[1], fd[2], fd[2], fd[2], fd[2]])
+
+
 def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: float = 1e-9,
-                      settle: int = 6, newton: int = 3, horizon: float = 1.0,
-                      fd: tuple[float, float, float] | None = None,
+                      settle: int = 6, newton: int = 3, horizon: float = HORIZON,
+                      fd: tuple[float, float, float] | None = None, multipliers: bool = True,
                       verbose: bool = False) -> EngineCycle:
     """The periodic gait in ``engine``: ``settle`` iterations of the (stable) step map, then
-    Newton shooting on the 6 reduced section coordinates with a central-difference
-    Jacobian, kept while it lowers the residual. The Jacobian's eigenvalues at the end are
-    the Floquet multipliers (6; the seventh, across the section, is 0)."""
+    up to ``newton`` Newton steps on the 6 reduced section coordinates with a central-difference
+    Jacobian (12 evaluations), kept while they lower the residual. The Floquet multipliers are
+    the eigenvalues of that Jacobian at the best point (6; the seventh, across the section, is
+    0), when ``multipliers``; the last Newton step's is reused when that is the best point."""
     wall0 = time.perf_counter()
     mp = EngineCompassMap(engine, scenario, horizon)
     fd = fd or FD_STEPS["reference" if engine == "reference" else "stepped"]
     evals = 0
     history: list[float] = []
 
-    def P(u: np.ndarray) -> tuple[np.ndarray | None, StepOutcome]:
+    def P(u: np.ndarray) -> np.ndarray:
         nonlocal evals
         evals += 1
         out = mp.step(expand_section(u, scenario))
-        return (reduce_section(out.s_next, scenario) if out.ok else None), out
+        if not out.ok:
+            raise RuntimeError(f"finite difference failed: {out.reason}")
+        return reduce_section(out.s_next, scenario)
+
+    last: list[tuple[np.ndarray, np.ndarray]] = []  #: (u, ∂P/∂u at u) of the last Newton step
 
     def jac(u: np.ndarray) -> np.ndarray:
-        hs = np.array([fd[0] * u[0], fd[1], fd[2], fd[2], fd[2], fd[2]])
-        J = np.empty((6, 6))
-        for j in range(6):
-            e = np.zeros(6)
-            e[j] = hs[j]
-            a, oa = P(u + e)
-            b, ob = P(u - e)
-            if a is None or b is None:
-                raise RuntimeError(f"finite difference failed: {oa.reason or ob.reason}")
-            J[:, j] = (a - b) / (2 * hs[j])
+        """∂P/∂u by central differences (or the last one, when at the same u)."""
+        if last and np.array_equal(last[0][0], u):
+            return last[0][1]
+        hs = _fd_steps(u, fd)
+        J = np.column_stack([(P(u + e) - P(u - e)) / (2 * h) for e, h in zip(np.diag(hs), hs, strict=True)])
+        last[:] = [(u.copy(), J)]
         return J
 
     u = reduce_section(np.asarray(s0, float), scenario)
     reason, it = "", 0
-    best = (math.inf, u, None)
+    best: tuple[float, np.ndarray, StepOutcome | None] = (math.inf, u, None)
     try:
         for it in range(1, settle + newton + 1):
-            un, out = P(u)
-            if un is None:
+            evals += 1
+            out = mp.step(expand_section(u, scenario))
+            if not out.ok:
                 reason = out.reason
                 break
+            un = reduce_section(out.s_next, scenario)
             err = float(np.max(np.abs(un - u)))
             history.append(err)
             if verbose:
@@ -589,19 +603,18 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
                 best = (err, u, out)
             elif it > settle:
                 break  # Newton stopped helping: the map's roughness is reached
-            if err < tol:
-                break
+            if err < tol or it == settle + newton:
+                break  # converged, or no evaluation left for the next iterate
             if it < settle:
                 u = un
                 continue
-            J = jac(u)
-            u = u - np.linalg.solve(J - np.eye(6), un - u)
+            u = u - np.linalg.solve(jac(u) - np.eye(6), un - u)
     except (RuntimeError, np.linalg.LinAlgError) as e:
         reason = str(e)
     err, u, out = best
     mult: list[tuple[float, float]] = []
     maxm = math.nan
-    if out is not None:
+    if out is not None and multipliers:
         try:
             ev = np.linalg.eigvals(jac(u))
             ev = ev[np.argsort(-np.abs(ev))]
@@ -639,24 +652,101 @@ def scenario_at(k: float, base: Scenario | None = None) -> Scenario:
     return base.with_overrides({"contact.k": k, "contact.c": c})
 
 
-def _task(engine: str, k: float, multipliers: bool) -> dict[str, Any]:
-    """One engine at one stiffness (runs in a worker process)."""
-    scen = scenario_at(k)
-    rigid = RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle()
+#: settling iterations of the step map from the rigid model's seed, then Newton steps, per kind
+ITERATIONS = {"cycle": (6, 3), "sweep": (8, 0)}
+#: relative cost of one step-map evaluation per engine (measured, 1 = MuJoCo): longest first
+COST = {"reference": 6.0, "drake": 6.0, "pymunk": 3.5, "pybullet": 1.7}
+CACHE_DIR = "compass"  #: under the --out folder: one JSON per piece, named by its key
+
+
+@dataclass(frozen=True)
+class Piece:
+    """One independent piece of the validation: one engine at one stiffness k (N/m), of kind
+    "cycle" (Newton shooting and multipliers) or "sweep" (settling iterations only)."""
+
+    engine: str
+    k: float
+    kind: str
+
+    def key(self, version: str) -> str:
+        """The hash of everything the piece's result depends on (``version``: the engine's)."""
+        import bipedbench
+
+        solver = {"iterations": ITERATIONS[self.kind], "horizon": HORIZON, "fd": FD_STEPS}
+        return spec_hash(scenario_at(self.k), self.engine, version, self.kind, solver,
+                         bipedbench.__version__)
+
+    def path(self, out_dir: Path, version: str) -> Path:
+        return out_dir / CACHE_DIR / f"{self.engine}-{self.kind}-k{self.k:.0e}-{self.key(version)}.json"
+
+
+def _task(piece: Piece) -> dict[str, Any]:
+    """One piece, in a worker process: its result row (an engine fault is a row too)."""
+    scen = scenario_at(piece.k)
+    s0 = seed_section(RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle(), scen)
+    settle, newton = ITERATIONS[piece.kind]
     try:
-        if multipliers:
-            cyc = find_engine_cycle(engine, scen, seed_section(rigid, scen))
-        else:
-            cyc = find_engine_cycle(engine, scen, seed_section(rigid, scen), settle=8, newton=0)
-            cyc.multipliers, cyc.max_multiplier = [], math.nan
+        cyc = find_engine_cycle(piece.engine, scen, s0, settle=settle, newton=newton,
+                                multipliers=piece.kind == "cycle")
         row = asdict(cyc)
         row["status"] = "ok" if cyc.converged else "not converged"
     except Exception as err:  # noqa: BLE001 - an engine fault is a result
-        row = {"engine": engine, "k": k, "converged": False, "status": "failed",
+        row = {"engine": piece.engine, "k": piece.k, "converged": False, "status": "failed",
                "reason": f"{type(err).__name__}: {err}"}
     row["c"] = scen.contact.c
-    row["kind"] = "cycle" if multipliers else "sweep"
+    row["kind"] = piece.kind
     return row
+
+
+def _load_piece(path: Path, piece: Piece) -> dict[str, Any] | None:
+    """The cached row of ``piece`` at ``path``, or None to compute it."""
+    from bipedbench.cache import read_json
+
+    row = read_json(path)
+    ok = (isinstance(row, dict) and row.get("engine") == piece.engine and row.get("k") == piece.k
+          and row.get("kind") == piece.kind and isinstance(row.get("status"), str))
+    return row if ok else None
+
+
+def _store_piece(path: Path, row: dict[str, Any]) -> None:
+    """Cache a row (not one that failed of a transient cause); a full disk only warns."""
+    from bipedbench.cache import transient
+    from bipedbench.io import atomic_write
+
+    if transient(row):
+        return
+    try:
+        atomic_write(path, lambda p: p.write_text(json.dumps(row, default=float)))
+    except OSError as err:
+        print(f"bipedbench: warning: not cached: {path}: {err.strerror or err}", file=sys.stderr)
+
+
+def run_pieces(pieces: list[Piece], out_dir: Path, versions: dict[str, str], bar: Any,
+               workers: int | None = None, force: bool = False) -> list[dict[str, Any]]:
+    """Each piece's row, from its cache file or computed by the isolated-worker runner (longest
+    first) and cached; in the order of ``pieces``."""
+    from bipedbench.parallel import run_tasks
+
+    rows: list[dict[str, Any] | None] = [None] * len(pieces)
+    paths = [p.path(out_dir, versions[p.engine]) for p in pieces]
+    for i, (piece, path) in enumerate(zip(pieces, paths, strict=True)):
+        rows[i] = None if force else _load_piece(path, piece)
+        if rows[i] is not None:
+            rows[i] = {**rows[i], "cached": True}
+            bar.update()
+    todo = sorted((i for i, r in enumerate(rows) if r is None),
+                  key=lambda i: -COST.get(pieces[i].engine, 1.0))
+    for j, status, value in run_tasks(_task, [(pieces[i],) for i in todo], workers):
+        i = todo[j]
+        if status == "ok":
+            _store_piece(paths[i], value)
+            rows[i] = {**value, "cached": False}
+        else:  # the worker crashed or hung: the fault is the result (not cached)
+            p = pieces[i]
+            rows[i] = {"engine": p.engine, "k": p.k, "kind": p.kind, "converged": False,
+                       "status": status, "reason": value, "cached": False}
+        bar.update()
+    return [r for r in rows if r is not None]
 
 
 def _judge(row: dict[str, Any], published: RigidCycle) -> dict[str, Any]:
@@ -683,29 +773,37 @@ def available_engines(engines=ENGINES) -> list[str]:
 
 
 def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
-                           sweep_k=SWEEP_K, sweep_engines=None,
-                           workers: int | None = None) -> list[dict[str, Any]]:
+                           sweep_k=SWEEP_K, sweep_engines=None, workers: int | None = None,
+                           force: bool = False, progress: bool = True) -> list[dict[str, Any]]:
     """The periodic passive gait in every engine at the scenario's stiffness (with
-    multipliers) and the stiffness sweep; writes ``out_dir/compass.json``; returns the rows.
+    multipliers) and the stiffness sweep; writes
+    ``out_dir/compass.json``; returns the rows. Every piece is cached under
+    ``out_dir/compass/`` by its key; ``force`` recomputes them.
 
     Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k, multipliers) or
     "sweep"; period/theta relative to the published model's cycle and the 1 % check."""
+    from tqdm.auto import tqdm
+
+    from bipedbench.engines.registry import get_engine
+
     engines = list(engines)
     usable = available_engines(engines)
+    versions = {e: get_engine(e).engine_version() for e in usable}
     base = load_scenario(SCENARIO)
     published = RigidCompass.published(base.ground.slope).limit_cycle()
     rigid_spec = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
-    tasks = [(e, base.contact.k, True) for e in usable]
-    for e in (usable if sweep_engines is None else [x for x in sweep_engines if x in usable]):
-        tasks += [(e, k, False) for k in sweep_k if k != base.contact.k]
-    workers = workers or len(os.sched_getaffinity(0))
-    rows: list[dict[str, Any]] = []
+    k0 = base.contact.k
+    swept = usable if sweep_engines is None else [x for x in sweep_engines if x in usable]
+    ks = [k for k in sweep_k if k != k0]
+    out_dir = Path(out_dir)
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futs = [pool.submit(_task, *t) for t in tasks]
-        for f in futs:
-            rows.append(_judge(f.result(), published))
-    rows += [{"engine": e, "k": base.contact.k, "kind": "cycle", "status": "unavailable",
+    with tqdm(total=len(usable) + len(swept) * len(ks), desc="validate compass", unit="piece",
+              disable=not progress) as bar:
+        pieces = [Piece(e, k0, "cycle") for e in usable]
+        pieces += [Piece(e, k, "sweep") for e in swept for k in ks]
+        rows = run_pieces(pieces, out_dir, versions, bar, workers, force)
+    rows = [_judge(r, published) for r in rows]
+    rows += [{"engine": e, "k": k0, "kind": "cycle", "status": "unavailable",
               "converged": False, "pass": False} for e in engines if e not in usable]
     out = {
         "scenario": SCENARIO, "published": PUBLISHED, "published_cycle": published.as_dict(),
@@ -713,10 +811,51 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
         "contact": asdict(base.contact), "dt": base.dt, "tolerance": TOLERANCE,
         "rows": rows, "wall_s": time.perf_counter() - t0,
     }
-    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "compass.json").write_text(json.dumps(out, indent=1, default=float))
     return rows
+
+
+GAIT_COMMAND = "bipedbench validate compass --out reports && python -m bipedbench.validation.compass reports"
+
+
+def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None) -> dict[str, dict[str, Any]]:
+    """A gait file's tables (``bipedbench tune``'s format) for one engine's cycle row: the
+    scenario's passive gait, contact law and ground, and an [orbit] whose start (q0, qd0) is
+    the cycle's touchdown state (the section of :class:`EngineCompassMap`, at t = 0)."""
+    scen = scen or scenario_at(row["k"])
+    q0, qd0 = EngineCompassMap(row["engine"], scen).state(np.array(row["s"]))
+    mult = [complex(*m) for m in row.get("multipliers") or []]
+    orbit = {
+        "engine": row["engine"], "contact": "shared", "dt": scen.dt,
+        "residual": row["residual"], "converged": bool(row["converged"]),
+        "multipliers_re": [m.real for m in mult], "multipliers_im": [m.imag for m in mult],
+        "max_multiplier": row["max_multiplier"], "stable": bool(row["max_multiplier"] < 1),
+        "period_s": row["period"], "theta_rad": row["theta"], "advance_m": row["step_length"],
+        "section_names": list(SECTION), "section": [float(v) for v in row["s"]],
+        "q0": [float(v) for v in q0], "qd0": [float(v) for v in qd0], "command": GAIT_COMMAND,
+    }
+    return {"gait": asdict(scen.gait), "contact": asdict(scen.contact),
+            "ground": {"slope": scen.ground.slope}, "orbit": orbit}
+
+
+def store_cycle_gaits(rows: list[dict[str, Any]], folder: Path | None = None) -> list[Path]:
+    """Write ``compass-gait-<engine>-shared.toml`` for every converged cycle row at the
+    scenario's stiffness (into the package's gait folder by default); returns the paths."""
+    from bipedbench.tuning.tune import gait_toml, gaits_dir
+
+    base = load_scenario(SCENARIO)
+    folder = folder or gaits_dir()
+    paths = []
+    for row in rows:
+        if row.get("kind") != "cycle" or not row.get("converged") or row.get("k") != base.contact.k:
+            continue
+        path = folder / f"{SCENARIO}-{row['engine']}-shared.toml"
+        comments = [f"passive compass-gait cycle: engine {row['engine']}, shared contact "
+                    f"(touchdown section; bipedbench.validation.compass)", f"regenerate: {GAIT_COMMAND}"]
+        path.write_text(gait_toml(cycle_gait_tables(row, base), comments), encoding="utf-8")
+        paths.append(path)
+    return paths
 
 
 def _fmt(v: Any, spec: str = ".4f") -> str:
@@ -788,3 +927,8 @@ def compass_report_section(results: list[dict[str, Any]] | str | Path | None = N
             "same gait at other stiffnesses (damping ∝ √k), fixed-point iteration only (no multipliers).")
     return {"id": "compass-gait", "title": "Validation: the passive compass gait (published)",
             "note": note, "header": header, "rows": rows}
+
+
+if __name__ == "__main__":  # store the cycles of a finished `bipedbench validate compass --out DIR`
+    for written in store_cycle_gaits(json.loads((Path(sys.argv[1]) / "compass.json").read_text())["rows"]):
+        print(f"wrote {written}")
