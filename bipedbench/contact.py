@@ -255,10 +255,6 @@ class ContactLaw:
         nx, nz = self._n
         return -(px * nx + pz * nz)
 
-    def static_penetration(self, load: float) -> float:
-        """m, δ0 at which the law carries ``load`` N along the normal at rest."""
-        return load / self.params.k
-
 
 def sample_every(dt: float) -> int:
     """Engine steps of ``dt`` s per recorded sample of the driver's default recording
@@ -266,10 +262,3 @@ def sample_every(dt: float) -> int:
     from bipedbench.scenarios.driver import RECORD_DT
 
     return max(1, int(round(RECORD_DT / dt)))
-
-
-def normal_tangential(fx: float, fz: float, ground: Ground) -> tuple[float, float]:
-    """A world-frame force split into ground-normal and ground-tangential parts (N)."""
-    nx, nz = ground.normal
-    tx, tz = ground.tangent
-    return fx * nx + fz * nz, fx * tx + fz * tz

@@ -48,8 +48,8 @@ def test_write_gait_reads_back_what_it_wrote(level_orbit, tmp_path):
     assert scen2 == scen
     assert orbit2 == {**orbit, "steps_before_fall": -1, "max_multiplier": o.max_multiplier,
                       "stable": o.stable}
-    assert gait_toml({"orbit": {"x": math.nan, "n": np.int64(3)}}) == 'x = "nan"\nn = 3\n'.join(
-        ["[orbit]\n", ""])
+    # numpy to Python, a non-finite float as a string (as the hand-written writer did)
+    assert gait_toml({"orbit": {"x": math.nan, "n": np.int64(3)}}) == '[orbit]\nx = "nan"\nn = 3\n'
 
 
 def test_step_map_returns_the_stored_orbit(level_orbit):
