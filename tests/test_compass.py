@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -118,7 +119,7 @@ def test_reference_finds_the_passive_gait(scen, published):
     """Shooting in the reference (settling iterations only, to stay fast): its period and
     impact angle agree with the published model within 1 % and the map contracts."""
     cyc = find_engine_cycle("reference", scen, seed_section(published, scen), settle=3,
-                            newton=0)
+                            newton=0, multipliers=False)
     assert cyc.history[-1] < cyc.history[0]
     assert cyc.residual < 0.03
     assert cyc.period == pytest.approx(published.period, rel=TOLERANCE)
@@ -189,19 +190,26 @@ def test_pieces_are_cached_by_key(tmp_path, monkeypatch):
 
 
 def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
-    """A cycle stored as a gait file fits the compass-gait scenario by content, and `--gait FILE`
-    starts the run on its touchdown state."""
+    """A cycle stored as a gait file fits the compass-gait scenario by content; `--gait FILE`
+    starts the run at mid-swing on it, its clock at the engine's step period."""
+    from bipedbench.reports.steps import orbit_section
     from bipedbench.scenarios.scenario import _content_mismatch, read_gait_file, with_tuned_gait
-    from bipedbench.validation.compass import store_cycle_gaits
+    from bipedbench.validation.compass import available_engines, store_cycle_gaits
 
-    s = seed_section(published, scen)
+    if "mujoco" not in available_engines(("mujoco",)):
+        pytest.skip("mujoco not installed")
     row = {"engine": "mujoco", "k": scen.contact.k, "kind": "cycle", "converged": True,
-           "s": list(s), "residual": 1e-3, "multipliers": [(0.5, 0.1), (0.5, -0.1)],
-           "max_multiplier": 0.51, "period": 0.74, "theta": 0.27, "step_length": 0.53}
-    (path,) = store_cycle_gaits([row, {**row, "converged": False, "engine": "dart"}], tmp_path)
+           "s": list(seed_section(published, scen)), "residual": 1e-3,
+           "multipliers": [(0.5, 0.1), (0.5, -0.1)], "max_multiplier": 0.51, "period": 0.74,
+           "theta": 0.27, "step_length": 0.53}
+    (path,) = store_cycle_gaits([row, {**row, "converged": False, "engine": "dart"}], tmp_path, (4, 2))
     assert path.name == "compass-gait-mujoco-shared.toml"
-    assert _content_mismatch(scen, "compass-gait", read_gait_file(path)) is None
+    data = read_gait_file(path)
+    assert _content_mismatch(scen, "compass-gait", data) is None
     run_scen = with_tuned_gait(scen, "mujoco", "shared", str(path))
-    q, qd = EngineCompassMap("mujoco", scen).state(s)
-    assert np.allclose(run_scen.initial.q, q) and np.allclose(run_scen.initial.qd, qd)
-    assert run_scen.dt == scen.dt and run_scen.gait == scen.gait
+    assert run_scen.dt == scen.dt and np.allclose(run_scen.initial.q, data["orbit"]["q0"])
+    assert run_scen.gait.T_step == pytest.approx(published.period, rel=TOLERANCE)
+    assert np.allclose(orbit_section(SimpleNamespace(scenario=run_scen)), data["orbit"]["section"])
+    # mid-swing: the stance leg near the vertical, the swing leg ahead of it
+    phi = np.array(run_scen.initial.q)[[2, 3]]
+    assert abs(phi.min() - ALPHA) < 0.1 and phi.max() > phi.min()

@@ -33,8 +33,12 @@ What this module computes:
   P(s) = s by Newton with a finite-difference Jacobian (its eigenvalues: the Floquet
   multipliers per step) and reports the step period, θ at touchdown, the leg rates just after
   the impact (when the trailing foot's force first returns to zero) and the impact duration.
-* :func:`run_compass_validation` (all engines, the stiffness sweep, a JSON) and
-  :func:`compass_report_section` (a table for ``reports.html.render(extra_sections=...)``).
+* :func:`run_compass_validation` (all engines, the stiffness sweep, a JSON): its independent
+  :class:`Piece` s (one engine at one stiffness) run in the isolated workers of
+  :func:`bipedbench.parallel.run_tasks` and are cached under ``OUT/compass/`` by the hash of
+  everything they depend on; :func:`compass_report_section` (a table for
+  ``reports.html.render(extra_sections=...)``); :func:`store_cycle_gaits` (each engine's cycle
+  as the gait file ``compass-gait-<engine>-shared.toml`` that ``run --gait auto`` starts on).
 """
 
 from __future__ import annotations
@@ -816,32 +820,67 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
     return rows
 
 
+#: steps of an engine's map from its cycle before a stored gait's start, and of them the last
+#: ones whose mean period is the gait's clock (the per-step jitter is ~5e-4 s: a 60 s run drifts
+#: ~1e-4 s per step in phase with 4)
+GAIT_SETTLE, GAIT_AVERAGE = 32, 24
 GAIT_COMMAND = "bipedbench validate compass --out reports && python -m bipedbench.validation.compass reports"
 
 
-def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None) -> dict[str, dict[str, Any]]:
+def walk_start(engine: str, scen: Scenario, s: np.ndarray, steps: int = GAIT_SETTLE,
+               average: int = GAIT_AVERAGE) -> tuple[float, np.ndarray, np.ndarray]:
+    """Where a run on an engine's cycle starts: ``steps`` steps of its step map from the cycle's
+    section state s, then half a step. Returns the step period (s, the mean over the last
+    ``average`` steps) and the full (q, qd) at mid-swing, a point of the engine's time grid."""
+    from bipedbench.scenarios.driver import run
+
+    mp = EngineCompassMap(engine, scen)
+    periods = []
+    for _ in range(steps):
+        out = mp.step(s)
+        if not out.ok:
+            raise RuntimeError(f"{engine} left its compass-gait cycle: {out.reason}")
+        periods.append(out.period)
+        s = out.s_next
+    period = float(np.mean(periods[-average:]))
+    half = round(0.5 * period / scen.dt) * scen.dt
+    rec = run(engine, scen, "shared", initial=mp.state(s), duration=half, stop_on_fall=False,
+              record_dt=scen.dt)
+    return period, rec.q[-1], rec.qd[-1]
+
+
+def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None,
+                      steps: tuple[int, int] = (GAIT_SETTLE, GAIT_AVERAGE)) -> dict[str, dict[str, Any]]:
     """A gait file's tables (``bipedbench tune``'s format) for one engine's cycle row: the
-    scenario's passive gait, contact law and ground, and an [orbit] whose start (q0, qd0) is
-    the cycle's touchdown state (the section of :class:`EngineCompassMap`, at t = 0)."""
+    scenario's passive gait with T_step = the engine's step period (the clock of the per-step
+    table's section: the legs' lengths do not move), its contact law and ground, and an [orbit]
+    that starts at mid-swing on the cycle (:func:`walk_start` with ``steps``);
+    ``touchdown_section`` is the cycle's section state of :class:`EngineCompassMap`."""
     scen = scen or scenario_at(row["k"])
-    q0, qd0 = EngineCompassMap(row["engine"], scen).state(np.array(row["s"]))
+    period, q0, qd0 = walk_start(row["engine"], scen, np.array(row["s"]), *steps)
+    nx, nz = scen.ground.normal
     mult = [complex(*m) for m in row.get("multipliers") or []]
     orbit = {
         "engine": row["engine"], "contact": "shared", "dt": scen.dt,
         "residual": row["residual"], "converged": bool(row["converged"]),
         "multipliers_re": [m.real for m in mult], "multipliers_im": [m.imag for m in mult],
         "max_multiplier": row["max_multiplier"], "stable": bool(row["max_multiplier"] < 1),
-        "period_s": row["period"], "theta_rad": row["theta"], "advance_m": row["step_length"],
-        "section_names": list(SECTION), "section": [float(v) for v in row["s"]],
+        "period_s": period, "theta_rad": row["theta"], "advance_m": row["step_length"],
+        "section_names": ["h", "phi0", "phi1", "xd", "zd", "phi0d", "phi1d"],
+        "section": [float(q0[X] * nx + q0[Z] * nz), *map(float, q0[[PHI0, PHI1]]),
+                    *map(float, qd0[[X, Z, PHI0, PHI1]])],
+        "touchdown_section_names": list(SECTION), "touchdown_section": [float(v) for v in row["s"]],
         "q0": [float(v) for v in q0], "qd0": [float(v) for v in qd0], "command": GAIT_COMMAND,
     }
-    return {"gait": asdict(scen.gait), "contact": asdict(scen.contact),
+    return {"gait": {**asdict(scen.gait), "T_step": period}, "contact": asdict(scen.contact),
             "ground": {"slope": scen.ground.slope}, "orbit": orbit}
 
 
-def store_cycle_gaits(rows: list[dict[str, Any]], folder: Path | None = None) -> list[Path]:
+def store_cycle_gaits(rows: list[dict[str, Any]], folder: Path | None = None,
+                      steps: tuple[int, int] = (GAIT_SETTLE, GAIT_AVERAGE)) -> list[Path]:
     """Write ``compass-gait-<engine>-shared.toml`` for every converged cycle row at the
-    scenario's stiffness (into the package's gait folder by default); returns the paths."""
+    scenario's stiffness (into the package's gait folder by default; ``steps`` as in
+    :func:`cycle_gait_tables`); returns the paths."""
     from bipedbench.tuning.tune import gait_toml, gaits_dir
 
     base = load_scenario(SCENARIO)
@@ -853,7 +892,7 @@ def store_cycle_gaits(rows: list[dict[str, Any]], folder: Path | None = None) ->
         path = folder / f"{SCENARIO}-{row['engine']}-shared.toml"
         comments = [f"passive compass-gait cycle: engine {row['engine']}, shared contact "
                     f"(touchdown section; bipedbench.validation.compass)", f"regenerate: {GAIT_COMMAND}"]
-        path.write_text(gait_toml(cycle_gait_tables(row, base), comments), encoding="utf-8")
+        path.write_text(gait_toml(cycle_gait_tables(row, base, steps), comments), encoding="utf-8")
         paths.append(path)
     return paths
 
