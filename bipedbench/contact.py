@@ -1,4 +1,4 @@
-"""The shared contact law (DESIGN §2), the one function every engine and the reference use.
+"""The shared contact law, the one function every engine and the reference use.
 
 A point foot at world position p (m) with velocity v (m/s) against the ground line through
 the origin with unit normal n and tangent t:

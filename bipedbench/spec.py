@@ -22,7 +22,7 @@ from bipedbench.errors import SpecError
 
 @dataclass(frozen=True)
 class BipedSpec:
-    """Masses, lengths and inertias of the biped (DESIGN §1)."""
+    """Masses, lengths and inertias of the biped."""
 
     torso_mass: float = num(28.3, positive(1e4, "kg"), "kg, point mass at the hip")
     leg_mass: float = num(7.85, positive(1e4, "kg"), "kg, uniform bar")
@@ -158,7 +158,7 @@ class Ground:
 
 @dataclass(frozen=True)
 class ContactParams:
-    """The shared contact law's parameters (DESIGN §2), also the target of native mapping."""
+    """The shared contact law's parameters, also the target of native mapping."""
 
     k: float = num(2.0e5, positive(1e10, "N/m"), "N/m, normal stiffness")
     c: float = num(3.0e3, nonnegative(1e8, "N s/m"), "N s/m, normal damping")

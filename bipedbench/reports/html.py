@@ -28,7 +28,7 @@ from bipedbench.reports.tolerances import PAPER, SUMMARY_METRICS, VS_REFERENCE, 
 REFERENCE = "reference"
 #: metrics of PAPER that are not summary columns
 EXTRA_METRICS = {m.name: m for m in (Metric("steps_total", "continuous steps", "steps"),)}
-#: the human vertical GRF features (PAPER) and the % of stance each is taken over (DESIGN §4)
+#: the human vertical GRF features (PAPER) and the % of stance each is taken over
 HUMAN_GRF = (("grf_loading_bw", 10, 40), ("grf_valley_bw", 35, 65), ("grf_pushoff_bw", 60, 90))
 #: sweep column -> axis title with its unit
 AXIS_TITLES = {

@@ -1,4 +1,4 @@
-"""Headline metrics of a recorded run (DESIGN §4): one definition for every engine.
+"""Headline metrics of a recorded run: one definition for every engine.
 
 Every headline metric is the median over the run's *steady* steps of a column of its step
 table (:mod:`bipedbench.reports.steps`), and ``<metric>_spread`` the interquartile range over

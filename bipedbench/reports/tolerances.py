@@ -52,7 +52,7 @@ VS_REFERENCE: dict[str, tuple[float, str]] = {
     "cost_of_transport": (2e-2, "rel"),
 }
 
-#: metric -> the paper's (or the gait literature's) value, DESIGN §5
+#: metric -> the paper's (or the gait literature's) value
 PAPER: dict[str, Target] = {
     "steps_total": Target(11, 0, "min", "paper §3.1: eleven continuous steps"),
     "step_period_s": Target(1.035, 0.05, "rel", "paper §3.1: step period 1.035 s"),

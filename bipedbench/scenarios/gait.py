@@ -1,4 +1,4 @@
-"""The gait law (DESIGN §3): the prescribed joint programs and the mid-stance initial state.
+"""The gait law: the prescribed joint programs and the mid-stance initial state.
 
 Clock t (s) starts at mid-stance of leg 0. Ankle ("kick and sink"):
     a_i(t) = A·cos(ω t + ψ + iπ),  ω = 2π·r / (2·T_step)
@@ -83,7 +83,7 @@ class JointProgram:
 def initial_state(
     spec: BipedSpec, gait: Gait, ground: Ground, contact: ContactParams
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The mid-stance state at t = 0 (DESIGN §3, issue 2), (q, qd) each of length NQ.
+    """The mid-stance state at t = 0, (q, qd) each of length NQ.
 
     Stance foot (leg 0) at the origin pressed in by δ0 = m_total·g/k along the ground
     normal and at rest; hip horizontal velocity v0; swing foot horizontal velocity v_sw.

@@ -19,7 +19,7 @@ From that motion:
   during the swing: at mid-swing the stance leg is +A and the swing leg −A, a clearance 2A.
 * **nominal v0, v_sw, φ_sw**: the hip's and the swing foot's horizontal speeds and the swing
   leg's angle when the stance leg passes the vertical (mid-stance), i.e. the mid-stance
-  initial condition of DESIGN §3.
+  initial condition of the gait law.
 """
 
 from __future__ import annotations

@@ -253,7 +253,7 @@ def _step_task(mp: StepMap, s: np.ndarray) -> StepResult:
 
 
 def mid_stance_section(scenario: Scenario, gait: Gait | None = None) -> np.ndarray:
-    """Section state of a gait's mid-stance initial condition (DESIGN §3)."""
+    """Section state of a gait's mid-stance initial condition."""
     from bipedbench.scenarios.gait import initial_state
 
     gait = gait or scenario.gait

@@ -128,7 +128,7 @@ def walk_from(engine: str, scenario: Scenario, q0, qd0, contact: str = "shared",
 
 
 def gait_from_section(mp: StepMap, s: np.ndarray, gait: Gait) -> Gait:
-    """The orbit's section state written as the DESIGN §3 mid-stance initial condition."""
+    """The orbit's section state written as the gait law's mid-stance initial condition."""
     q, qd = mp.state(s)
     jp, jv, _ = mp.program(0.0)
     s1 = mp.scenario.body.foot_offset + jp[1] + jp[3]

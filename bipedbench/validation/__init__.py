@@ -1,1 +1,1 @@
-"""Validation against published results computed by nobody here (issue 9: the passive compass gait)."""
+"""Validation against published results computed by nobody here: the passive compass gait."""

@@ -1,4 +1,4 @@
-"""The passive compass gait (issue 9): the published rigid model, and the same gait in every engine.
+"""The passive compass gait: the published rigid model, and the same gait in every engine.
 
 Goswami, Thuilot & Espiau (1998) walk a compass — a hip point mass m_H and two rigid,
 kneeless legs of length L = a + b with a point mass m at distance b from the hip (a from
