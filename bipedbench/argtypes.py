@@ -104,15 +104,19 @@ def _items(name: str, text: str) -> list[str]:
     return items
 
 
+def _items_among(name: str, text: str, allowed: Sequence[str], rule: str) -> str:
+    """``text``'s distinct comma-separated items, each one of ``allowed`` (else ``rule``)."""
+    items = _items(name, text)
+    for item in items:
+        if item not in allowed:
+            raise SpecError(name, item, rule)
+    return ",".join(items)
+
+
 def choice_list(name: str, choices: Sequence[str]) -> Callable[[str], str]:
     """A comma-separated list of distinct ``choices``."""
-    def parse(text: str) -> str:
-        items = _items(name, text)
-        for item in items:
-            if item not in choices:
-                raise SpecError(name, item, f"must be one of {', '.join(choices)}")
-        return ",".join(items)
-    return _argtype(parse)
+    return _argtype(lambda text: _items_among(name, text, choices,
+                                              f"must be one of {', '.join(choices)}"))
 
 
 def name_list(name: str) -> Callable[[str], str]:
@@ -193,11 +197,7 @@ def gait_fields(name: str) -> Callable[[str], str]:
         from bipedbench.scenarios.gait import Gait
 
         known = [f.name for f in fields(Gait) if f.type in (float, "float")]
-        items = _items(name, text)
-        for item in items:
-            if item not in known:
-                raise SpecError(name, item, f"must be among the gait's numbers ({', '.join(known)})")
-        return ",".join(items)
+        return _items_among(name, text, known, f"must be among the gait's numbers ({', '.join(known)})")
     return _argtype(parse)
 
 

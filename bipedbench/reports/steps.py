@@ -168,7 +168,7 @@ def find_steps(rec: Recording) -> tuple[list[Stance], str | None]:
     last_foot = 0
     last_pos = float(along[0][0]) if len(rec.t) else 0.0
     for st in candidates:
-        pos = _interp_along(rec, along[st.foot], st.t_on)
+        pos = _interp(rec, st.t_on, along[st.foot])
         if st.foot != last_foot and pos > last_pos:
             steps.append(st)
             last_foot, last_pos = st.foot, pos
@@ -184,10 +184,6 @@ def find_steps(rec: Recording) -> tuple[list[Stance], str | None]:
     return steps, None
 
 
-def _interp_along(rec: Recording, along: np.ndarray, t: float) -> float:
-    return float(np.interp(t, rec.t, along)) if len(rec.t) else 0.0
-
-
 #: the step table's columns, in order (see docs/metrics.md)
 STEP_COLUMNS = [
     "step", "foot", "t_touchdown_s", "period_s", "length_m", "theta_td_rad", "speed_mps",
@@ -198,10 +194,9 @@ STEP_COLUMNS = [
 ]
 
 
-def step_table(rec: Recording, fell: bool, steps: list[Stance] | None = None) -> pd.DataFrame:
-    """One row per step (SI units, GRF in BW) with its label; see the module docstring."""
-    if steps is None:
-        steps, _ = find_steps(rec)
+def step_table(rec: Recording, fell: bool, steps: list[Stance]) -> pd.DataFrame:
+    """One row per step of ``steps`` (from :func:`find_steps`; SI units, GRF in BW) with its
+    label; see the module docstring."""
     scen = rec.scenario
     iv = contact_intervals(rec)
     along = [foot_along(rec, f) for f in (0, 1)]
@@ -214,7 +209,7 @@ def step_table(rec: Recording, fell: bool, steps: list[Stance] | None = None) ->
     orbit = orbit_section(rec)
     times = [s.t_on for s in steps]
     pos0 = float(along[0][0]) if len(rec.t) else 0.0
-    positions = [pos0] + [_interp_along(rec, along[s.foot], s.t_on) for s in steps]
+    positions = [pos0] + [_interp(rec, s.t_on, along[s.foot]) for s in steps]
     rows = []
     prev_section = None
     for k, st in enumerate(steps):
