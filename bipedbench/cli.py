@@ -227,6 +227,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from bipedbench.tuning.tune import tune
 
     get_entry(args.engine)
+    if args.objective == "stability":
+        return _tune_stability(args)
     scen = load_scenario(args.scenario, args.overrides)
     command = "bipedbench " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
     free = tuple(f for f in (args.engine_free or "").split(",") if f)
@@ -237,6 +239,35 @@ def cmd_tune(args: argparse.Namespace) -> int:
     print(f"wrote {res.path}: residual {orbit.residual:.2e}, largest |multiplier| "
           f"{max(abs(m) for m in orbit.multipliers):.3f}, steps before fall {res.steps_before_fall}")
     return 0
+
+
+def _tune_stability(args: argparse.Namespace) -> int:
+    """``tune --objective stability``: from the engine's stored orbit, the gait (fields
+    ``--free``) whose orbit has the smallest largest |Floquet multiplier|."""
+    from bipedbench.errors import SpecError
+    from bipedbench.scenarios.scenario import resolve_scenario
+    from bipedbench.tuning.stability import stability_search, write_stable_gait
+
+    scen = resolve_scenario(args.scenario, args.overrides, args.engine, args.contact)
+    free = tuple(f for f in (args.free or "A,T_step,psi").split(",") if f)
+    try:
+        res = stability_search(args.engine, scen, args.contact, free, args.budget)
+    except ValueError as err:
+        raise SpecError("--free", ",".join(free), str(err)) from None
+    print(res.summary())
+    out = Path(args.out) if args.out else Path(f"{scen.name}-{args.engine}-{args.contact}-stable.toml")
+    print(f"wrote {write_stable_gait(res, out)}")
+    return 0
+
+
+def cmd_control(args: argparse.Namespace) -> int:
+    from bipedbench.engines.registry import get_entry
+    from bipedbench.tuning.control import design_and_check
+
+    get_entry(args.engine)
+    _, walks = design_and_check(args.scenario, args.engine, args.contact, args.duration,
+                                args.push, args.write)
+    return 0 if all(status == "walking" for _, status, _ in walks) else 1
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -324,9 +355,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine-free", type=at.gait_fields("--engine-free"), default=None, metavar="FIELDS",
                    help="gait fields left free in the engine's own solve, e.g. T_step (lets a "
                         "fixed-step engine's time grid slide past a touchdown)")
+    p.add_argument("--objective", choices=("orbit", "stability"), default="orbit",
+                   help="orbit: a periodic orbit (default); stability: from the stored orbit, the "
+                        "gait whose orbit has the smallest largest |Floquet multiplier|")
+    p.add_argument("--free", type=at.gait_fields("--free"), default=None, metavar="FIELDS",
+                   help="--objective stability: the gait fields searched (default A,T_step,psi)")
+    p.add_argument("--budget", type=_positive_int("--budget"), default=30,
+                   help="--objective stability: candidate orbits solved (default 30)")
     p.add_argument("--out", type=at.out_file(), default=None,
-                   help="gait TOML to write (default: the package's data/gaits/ file)")
+                   help="gait TOML to write (default: the package's data/gaits/ file; with "
+                        "--objective stability SCENARIO-ENGINE-CONTACT-stable.toml here)")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("control", help="design step-to-step feedback for a stored gait, check it "
+                                       "by walking, store it")
+    _engine_arg(p)
+    p.add_argument("--scenario", default="level", choices=("level", "slope"))
+    _contact_arg(p)
+    p.add_argument("--duration", type=_positive_float("--duration"), default=120.0,
+                   help="s, length of each check walk (default 120)")
+    p.add_argument("--push", type=float, default=1e-3,
+                   help="m/s added to ẋ at t = 0 in the second check walk (default 1e-3)")
+    p.add_argument("--write", action="store_true",
+                   help="store the design in the package's gait file when both walks hold")
+    p.set_defaults(func=cmd_control)
 
     p = sub.add_parser("export", help="write the biped as MJCF or URDF")
     p.add_argument("--format", choices=("mjcf", "urdf"), required=True)

@@ -43,9 +43,9 @@ DETERMINISM_S = 0.5  #: s, length of the two runs that measure each engine's det
 ID_COLUMNS = ["engine", "engine_version", "scenario", "contact", "dt", "spec_hash", "status"]
 STEP_ID_COLUMNS = ["engine", "scenario", "contact", "gait_source"]
 SUMMARY_COLUMNS = [
-    "engine", "scenario", "contact", "status", "steps_total", "steps_steady", "step_period_s",
-    "step_length_m", "theta_td_rad", "double_support_fraction", "grf_impact_bw", "grf_loading_bw",
-    "grf_valley_bw", "grf_pushoff_bw", "rtf",
+    "engine", "scenario", "contact", "status", "control", "steps_total", "steps_steady",
+    "step_period_s", "step_length_m", "theta_td_rad", "double_support_fraction", "grf_impact_bw",
+    "grf_loading_bw", "grf_valley_bw", "grf_pushoff_bw", "rtf",
 ]
 
 
@@ -212,19 +212,27 @@ def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
         if data is None:
             continue
         orbit, gait = data.get("orbit", {}), data.get("gait", {})
+        design = data.get("control_design", {})
         section = ", ".join(f"{v:.5g}" for v in orbit.get("section", []))
+        walks = "; ".join(f"push {w[0]:g} m/s: {w[1]}, {w[2]} steps" for w in design.get("walks", []))
         table.append([row["engine"], row["scenario"], row["contact"], path.name,
                       gait.get("T_step"), orbit.get("residual"), orbit.get("max_multiplier"),
-                      "yes" if orbit.get("stable") else "no", orbit.get("steps_walked"),
+                      "yes" if orbit.get("stable") else "no",
+                      data.get("control", {}).get("kind", "open-loop"),
+                      design.get("closed_loop_max"), walks or orbit.get("steps_walked"),
                       f"({section})" if section else "–"])
     return {"id": "orbits", "title": "Each engine's own periodic orbit",
             "note": "The periodic orbit stored for each engine, scenario and contact mode "
                     "(bipedbench tune): its clock period T_step (s), shooting residual, largest "
-                    "|Floquet multiplier| (stable when < 1), the steps it walked when it was "
-                    "tuned, and its section state (h m, φ0 rad, φ1 rad, ẋ m/s, ż m/s, φ̇0 rad/s, "
-                    "φ̇1 rad/s). Under --gait auto each trial starts on it.",
+                    "open-loop |Floquet multiplier| (stable when < 1), its step-to-step feedback "
+                    "(bipedbench control) and the closed loop's largest |multiplier|, the check "
+                    "walks (120 s each, on the orbit and pushed) or the steps it walked open "
+                    "loop when tuned, and its section state (h m, φ0 rad, φ1 rad, ẋ m/s, ż m/s, "
+                    "φ̇0 rad/s, φ̇1 rad/s). Under --gait auto each trial starts on it, with its "
+                    "feedback.",
             "header": ["engine", "scenario", "contact", "gait file", "T_step s", "residual",
-                       "max |multiplier|", "stable", "steps walked", "section state"],
+                       "open-loop max |multiplier|", "stable", "control",
+                       "closed-loop max |multiplier|", "check walks", "section state"],
             "rows": table}
 
 

@@ -46,7 +46,7 @@ def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
         "contact": rec.contact, "dt": rec.engine_dt or rec.dt, "sample_dt": rec.dt,
         "duration": scen.duration,
         "spec_hash": spec_hash(scen.body, scen.ground, scen.contact, scen.gait),
-        "gait_source": scen.gait_source, "slope": scen.ground.slope,
+        "gait_source": scen.gait_source, "slope": scen.ground.slope, "push_mps": scen.push,
     }
     row.update(metrics)
     row["trajectory_sha256"] = trajectory_digest(rec)

@@ -224,3 +224,19 @@ def test_implicit_law_needs_the_body():
     with pytest.raises(ValueError, match="body"):
         ContactLaw(ContactParams(friction="implicit"), Ground(), 1e-4)
     assert not ContactLaw(ContactParams(), Ground(), 1e-4).implicit
+
+
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet", "dart", "pymunk"])
+def test_implicit_friction_stays_within_the_conformance_tolerances(engine):
+    """Shared mode with the implicit friction: the conformance gait's hip and leg angles within
+    1 mm / 1 mrad of the reference over the first second, as with the explicit friction."""
+    from bipedbench import conformance
+
+    ref = conformance.reference_walk(1e-4, conformance.AGREEMENT_DURATION, 1e-10)
+    scen = conformance._level_scenario()
+    scen = replace(scen, contact=replace(scen.contact, friction="implicit"))
+    sim = conformance._walk(get_engine(engine), scen, "shared", 1e-4,
+                            conformance.AGREEMENT_DURATION)
+    hip, ang = conformance._deviation(sim, ref)
+    print(f"{engine}: hip {hip:.2e} m, angles {ang:.2e} rad")
+    assert hip <= 1e-3 and ang <= 1e-3, (hip, ang)

@@ -15,7 +15,8 @@ BW_TOL = 1e-9
 
 
 def _walk(engine: str, duration: float | None = None, scenario: str = "level"):
-    scen = resolve_scenario(scenario, None, engine, "shared")
+    """The stored gait, open loop (the paper's; its unstable orbit falls within 20 s)."""
+    scen = resolve_scenario(scenario, ["control.kind=open-loop"], engine, "shared")
     if duration is not None:
         scen = scen.with_overrides({"duration": duration})
     return run(engine, scen, "shared")

@@ -4,7 +4,9 @@ Every headline metric is the median over the run's *steady* steps of a column of
 table (:mod:`bipedbench.reports.steps`), and ``<metric>_spread`` the interquartile range over
 the same steps; the transient after a start off the orbit and the steps of a fall never enter
 them. ``steps_total``, ``steps_steady``, ``steps_before_fall`` and the fall (time, reason) are
-reported beside them. Every metric a run cannot give is ``None``, with
+reported beside them, and how the gait was driven: ``control`` (open loop, or step-to-step
+feedback with its closed-loop ``closed_loop_max`` |multiplier| and the median and largest
+change of the ankle coefficients it applied, m). Every metric a run cannot give is ``None``, with
 ``metrics_null_reason`` saying why.
 """
 
@@ -54,7 +56,7 @@ def analyze(rec: Recording) -> tuple[dict[str, Any], pd.DataFrame]:
     steady = table[table["phase"] == "steady"]
     counts = table["phase"].value_counts()
     out: dict[str, Any] = {
-        "status": status, "reason": reason, "control": "open loop",
+        "status": status, "reason": reason, **control_summary(rec),
         "steps_total": len(table), "steps_steady": int(counts.get("steady", 0)),
         "steps_transient": int(counts.get("transient", 0)), "steps_fall": int(counts.get("fall", 0)),
         "steps_before_fall": len(table) if fell else None,
@@ -71,6 +73,20 @@ def analyze(rec: Recording) -> tuple[dict[str, Any], pd.DataFrame]:
                rtf=rec.sim_s / rec.wall_s if rec.wall_s > 0 else None)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in out.items()}, table
+
+
+def control_summary(rec: Recording) -> dict[str, Any]:
+    """How the run's gait was driven: open loop, or step-to-step feedback and its inputs."""
+    ctrl = rec.scenario.control
+    if not ctrl.closed_loop:
+        return {"control": "open loop", "closed_loop_max": None, "control_input_median_m": None,
+                "control_input_max_m": None}
+    log = np.array(rec.settings.get("control", {}).get("inputs", []), float).reshape(-1, 4)
+    size = np.max(np.abs(log[:, 2:]), axis=1) if len(log) else np.array([np.nan])
+    mult = ctrl.multipliers()
+    return {"control": ctrl.kind, "closed_loop_max": float(mult[0]) if len(mult) else None,
+            "control_input_median_m": float(np.median(size)),
+            "control_input_max_m": float(np.max(size))}
 
 
 def compute_metrics(rec: Recording) -> dict[str, Any]:

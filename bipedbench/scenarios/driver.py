@@ -24,6 +24,7 @@ from bipedbench.contact import ContactLaw
 from bipedbench.engines.base import Capability, SimSetup, mode_capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import Unsupported
+from bipedbench.scenarios.control import StepToStep, section_dt
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import Ground
@@ -128,7 +129,9 @@ def simulate(
     """Advance adapter ``cls`` built from ``setup`` from (q0, qd0) under ``program``.
 
     ``program(t)`` gives the prescribed slides' (positions, velocities, accelerations) and
-    ``program.arrays(t)`` the same for many times. A sample is recorded every
+    ``program.arrays(t)`` the same for many times; a program with ``at_section(k, q, qd)``
+    (step-to-step feedback) is told the state at each t = k·``program.period``, which must
+    fall on a recorded sample, before the program is evaluated beyond it. A sample is recorded every
     ``record_every`` steps. An engine exception ends the run with status ``failed``; a
     non-finite state with ``diverged``; a fall (when ``stop_on_fall``) with ``fell``.
     """
@@ -184,6 +187,7 @@ def run(
     stop_on_fall: bool = True,
     initial: tuple[np.ndarray, np.ndarray] | None = None,
     record_dt: float = RECORD_DT,
+    program: JointProgram | None = None,
 ) -> Recording:
     """Run ``scenario`` on ``engine`` (a registered name or an adapter class).
 
@@ -197,20 +201,29 @@ def run(
     if mode_capability(contact) not in cls.capabilities:
         raise Unsupported(f"engine '{cls.name}' has no {contact} contact")
     spec, ground = scenario.body, scenario.ground
-    program = JointProgram(scenario.gait, spec, ground)
     if initial is None and scenario.initial.q:
         initial = (np.array(scenario.initial.q), np.array(scenario.initial.qd))
     q0, qd0 = initial if initial is not None else initial_state(
         spec, scenario.gait, ground, scenario.contact
     )
-    setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
+    if scenario.push:
+        qd0 = np.array(qd0, float)
+        qd0[X] += scenario.push
     every = max(1, int(round(record_dt / dt)))
+    settings: dict = {}
+    if scenario.control.closed_loop:
+        program = StepToStep(scenario.gait, spec, ground, scenario.control)
+        dt = section_dt(program.period, dt, every, Capability.CONTINUOUS in cls.capabilities)
+        settings["control"] = {"kind": scenario.control.kind, "inputs": program.log}
+    elif program is None:
+        program = JointProgram(scenario.gait, spec, ground)
+    setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
     sim = simulate(cls, setup, program, q0, qd0, duration, stop_on_fall, every)
     return Recording(
         engine=cls.name, engine_version=cls.engine_version(), scenario=scenario,
         contact=contact, dt=dt * every, engine_dt=dt, t=sim.t, q=sim.q, qd=sim.qd, grf=sim.grf,
         joint_force=sim.joint_force, status=sim.status, reason=sim.reason, wall_s=sim.wall_s,
-        detail=sim.detail,
+        settings=settings, detail=sim.detail,
     )
 
 
@@ -251,7 +264,10 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     shared = setup.mode == "shared"
     law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec) if shared else None
     dt = setup.dt
-    targets_pos, targets_vel = program.arrays((np.arange(n_steps) + 1) * dt)
+    at_section = getattr(program, "at_section", None)
+    per = int(round(program.period / dt)) if at_section is not None else n_steps
+    next_section = base = 0  # the engine step of the next section, the first of the targets
+    targets_pos = targets_vel = None
     report_jf = Capability.JOINT_FORCES in adapter.capabilities
     forces = np.zeros((2, 2)) if shared else None
     get_state, foot_state, step = adapter.get_state, adapter.foot_state, adapter.step
@@ -290,6 +306,12 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                     return r + 1, why
             stop = min(start + every, n_steps)
             for n in range(start, stop):
+                if n == next_section:
+                    if at_section is not None:
+                        at_section(n // per, *get_state())
+                    base, next_section = n, n + per
+                    targets_pos, targets_vel = program.arrays(
+                        (np.arange(n, min(n + per, n_steps)) + 1) * dt)
                 if shared:
                     if flat is not None:
                         p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = flat()
@@ -309,9 +331,9 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                     forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
                     if n == start:
                         grf[r] = forces
-                    step(targets_pos[n], targets_vel[n], forces)
+                    step(targets_pos[n - base], targets_vel[n - base], forces)
                 else:
-                    step(targets_pos[n], targets_vel[n], None)
+                    step(targets_pos[n - base], targets_vel[n - base], None)
                     (f0x, f0z), (f1x, f1z) = foot_grf().tolist()
                     g00 += f0x / every
                     g01 += f0z / every
@@ -384,11 +406,20 @@ def _run_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_o
 
 def _advance_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_on_fall):
     sample = float(t[1] - t[0]) if len(t) > 1 else setup.dt
-    chunk = max(1, int(round(0.1 / sample)))
     check_every = max(1, int(round(CHECK_EVERY_S / sample)))
-    for start in range(0, len(t), chunk):
-        sl = slice(start, min(start + chunk, len(t)))
+    at_section = getattr(program, "at_section", None)
+    if at_section is None:
+        chunk = max(1, int(round(0.1 / sample)))
+        starts = list(range(0, len(t), chunk))
+    else:  # chunks end at the sections (sample k·per), where the program takes its input
+        per = int(round(program.period / sample))
+        starts = [0, *range(per + 1, len(t), per)]
+        at_section(0, *adapter.get_state())
+    for j, start in enumerate(starts):
+        sl = slice(start, starts[j + 1] if j + 1 < len(starts) else len(t))
         q[sl], qd[sl], grf[sl], jf[sl] = adapter.advance(program, t[sl])
+        if at_section is not None and sl.stop < len(t):
+            at_section(j + 1, q[sl.stop - 1], qd[sl.stop - 1])
         finite = np.all(np.isfinite(q[sl]), axis=1)
         if not finite.all():
             return sl.start + int(np.argmin(finite)) + 1, "diverged: non-finite state"

@@ -1,8 +1,9 @@
 """Scenarios: a biped, a ground, a contact law, a gait and run settings, loaded from TOML.
 
 A scenario file has top-level ``name``, ``description``, ``duration`` (s) and ``dt`` (s) and
-the tables ``[body]`` (:class:`~bipedbench.spec.BipedSpec`), ``[ground]``, ``[contact]`` and
-``[gait]``; every table is optional and defaults to the paper's values. Built-in scenarios
+the tables ``[body]`` (:class:`~bipedbench.spec.BipedSpec`), ``[ground]``, ``[contact]``,
+``[gait]`` and ``[control]`` (:class:`~bipedbench.scenarios.control.Control`: open loop, or
+step-to-step feedback); every table is optional and defaults to the paper's values. Built-in scenarios
 live in ``bipedbench/scenarios/data/NAME.toml``.
 """
 
@@ -26,6 +27,7 @@ from bipedbench.config import (
     within,
 )
 from bipedbench.errors import NO_VALUE, SpecError
+from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 from bipedbench.state import NQ
@@ -58,6 +60,8 @@ class Scenario:
     contact: ContactParams = field(default_factory=ContactParams)
     gait: Gait = field(default_factory=Gait)
     initial: Initial = field(default_factory=Initial)
+    push: float = num(0.0, within(-1.0, 1.0, "m/s"), "m/s, added to the hip's horizontal velocity at t = 0")
+    control: Control = field(default_factory=Control)
     gait_source: str = "scenario"  #: where the gait came from (a tuned gait file, or the scenario)
 
     def __post_init__(self) -> None:
@@ -109,7 +113,7 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
 
 
 #: fields of a scenario that a stored gait need not share with the scenario it was tuned for
-_NOT_CONTENT = ("name", "description", "duration", "gait", "gait_source")
+_NOT_CONTENT = ("name", "description", "duration", "gait", "gait_source", "push", "control")
 #: the scenario fields a stored orbit start was solved for: a --set that changes one drops the start
 _ORBIT_INPUTS = ("gait", "body", "contact", "ground")
 
@@ -128,7 +132,7 @@ def read_gait_file(path: Path) -> dict[str, Any]:
     source = str(path)
     if "gait" not in data:
         raise SpecError("gait", NO_VALUE, "missing: a gait file has a [gait] table", source)
-    for table in ("gait", "contact", "ground", "orbit"):
+    for table in ("gait", "contact", "ground", "orbit", "control"):
         if table in data and not isinstance(data[table], dict):
             raise SpecError(table, data[table], "must be a table", source)
     for key, value in data.get("orbit", {}).items():
@@ -208,7 +212,7 @@ def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto
     ``gait`` is ``auto`` (the package's gait tuned for this scenario's content, see
     :func:`_stored_gait_for`; else the scenario's own, with ``gait_source`` saying why),
     ``reference`` (the reference's stored gait and orbit start, whatever the engine: every
-    engine on the same gait), ``none`` (the scenario's own gait) or the path of a gait TOML
+    engine on the same gait, open loop), ``none`` (the scenario's own gait) or the path of a gait TOML
     written by ``bipedbench tune``.
     """
     from bipedbench.tuning.tune import load_gait
@@ -230,6 +234,10 @@ def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto
     except SpecError as err:
         raise (err if err.source else err.with_source(source)) from None
     changes: dict[str, Any] = {"gait_source": path.name}
+    if gait == "reference" or (orbit.get("engine"), orbit.get("contact", "shared")) != (engine,
+                                                                                     contact):
+        # feedback is designed on one engine's own step map; the same gait runs open loop
+        changes["control"] = Control()
     if orbit.get("q0") or orbit.get("qd0"):
         try:
             changes["initial"] = build(Initial, {"q": orbit.get("q0", []), "qd": orbit.get("qd0", [])})
@@ -262,6 +270,9 @@ def resolve_scenario(
     if changed and tuned.initial.q and out.initial == tuned.initial:
         out = replace(out, initial=Initial(), gait_source=f"{tuned.gait_source} with --set "
                       f"{', '.join(changed)} (started from the gait law, not the stored orbit)")
+    if changed and tuned.control.closed_loop and out.control == tuned.control:
+        out = replace(out, control=Control(), gait_source=f"{out.gait_source}; open loop: the "
+                      "stored feedback was designed for the stored orbit")
     return out
 
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from bipedbench.scenarios.control import Control, SteppedProgram, section_state, swap
 from bipedbench.scenarios.driver import FALL_HIP_HEIGHT, FALL_LEG_ANGLE, fall_reason
 from bipedbench.scenarios.gait import Gait, JointProgram
 from bipedbench.scenarios.scenario import Scenario
@@ -46,12 +47,6 @@ REFERENCE_SAMPLES = 64
 def fallen(q: np.ndarray, ground: Ground) -> bool:
     """The driver's fall test (:func:`~bipedbench.scenarios.driver.fall_reason`)."""
     return fall_reason(q, ground) is not None
-
-
-def swap(s: np.ndarray) -> np.ndarray:
-    """Relabel the legs of a section state (leg 1 → stance)."""
-    s = np.asarray(s, float)
-    return s[..., [0, 2, 1, 3, 4, 6, 5]]
 
 
 @dataclass(frozen=True)
@@ -80,6 +75,8 @@ class StepMap:
         if abs(r - round(r)) > 1e-12 or int(round(r)) % 2 != 1:
             raise ValueError(f"the step map needs an odd integer ratio r (got {r}): only then are "
                              "the programs relabelled after one T_step")
+        # the map is open loop from the given state (feedback is designed on it)
+        scenario = replace(scenario, control=Control(), push=0.0)
         self.engine, self.scenario, self.contact = engine, scenario, contact
         self.n_per_step = n_per_step
         self.rtol = rtol
@@ -118,11 +115,13 @@ class StepMap:
         return self
 
     # --- section <-> full state ----------------------------------------------------------
-    def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The full (q, qd) at t = 0 for section state s, stance foot near along = 0."""
+    def state(self, s: np.ndarray, program: JointProgram | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """The full (q, qd) at t = 0 for section state s, stance foot near along = 0, the slides
+        where ``program`` (default: the gait's) has them."""
         s = np.asarray(s, float)
         spec, ground = self.scenario.body, self.scenario.ground
-        jp, jv, _ = self.program(0.0)
+        jp, jv, _ = (program or self.program)(0.0)
         q, qd = np.zeros(NQ), np.zeros(NQ)
         q[KNEE0:KNEE0 + 2], qd[KNEE0:KNEE0 + 2] = jp[:2], jv[:2]
         q[ANKLE0:ANKLE0 + 2], qd[ANKLE0:ANKLE0 + 2] = jp[2:], jv[2:]
@@ -139,25 +138,33 @@ class StepMap:
 
     def section(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """Section state of (q, qd), without relabelling."""
-        nx, nz = self.scenario.ground.normal
-        return np.array([q[X] * nx + q[Z] * nz, q[PHI0], q[PHI1], qd[X], qd[Z], qd[PHI0],
-                         qd[PHI1]])
+        return section_state(q, qd, self.scenario.ground)
 
     def along(self, q: np.ndarray) -> float:
         tx, tz = self.scenario.ground.tangent
         return float(q[X] * tx + q[Z] * tz)
 
     # --- the map ---------------------------------------------------------------------------
-    def step(self, s: np.ndarray) -> StepResult:
-        """One step of the map from s (through the driver, or the batch walker)."""
+    def step(self, s: np.ndarray, inputs: np.ndarray | None = None) -> StepResult:
+        """One step of the map from s (through the driver, or the batch walker).
+
+        ``inputs`` = (u_prev, u) (4,): the step-to-step inputs of the step before and of this
+        one (m, see :mod:`bipedbench.scenarios.control`).
+        """
         if self.engine == "batch":
             return self.many(np.asarray(s, float)[None, :])[0]
         from bipedbench.scenarios.driver import run
 
-        q0, qd0 = self.state(s)
-        if self.engine == "reference" and self.rtol is not None:
-            return self._step_reference_direct(q0, qd0)
         kw = {}
+        if inputs is not None:
+            sc = self.scenario
+            program = SteppedProgram(sc.gait, sc.body, sc.ground)
+            program.set_input(-1, inputs[:2])
+            program.set_input(0, inputs[2:])
+            kw["program"] = program
+        q0, qd0 = self.state(s, kw.get("program"))
+        if self.engine == "reference" and self.rtol is not None and inputs is None:
+            return self._step_reference_direct(q0, qd0)
         if "record_dt" in inspect.signature(run).parameters:
             kw["record_dt"] = self.T  # record t = 0 and t = T only
         rec = run(self.engine, self.scenario, self.contact, dt=self.dt,
@@ -248,8 +255,8 @@ class StepMap:
             return list(pool.map(_step_task, maps, list(S)))
 
 
-def _step_task(mp: StepMap, s: np.ndarray) -> StepResult:
-    return mp.step(s)
+def _step_task(mp: StepMap, s: np.ndarray, inputs: np.ndarray | None = None) -> StepResult:
+    return mp.step(s, inputs)
 
 
 def mid_stance_section(scenario: Scenario, gait: Gait | None = None) -> np.ndarray:
@@ -258,8 +265,7 @@ def mid_stance_section(scenario: Scenario, gait: Gait | None = None) -> np.ndarr
 
     gait = gait or scenario.gait
     q, qd = initial_state(scenario.body, gait, scenario.ground, scenario.contact)
-    nx, nz = scenario.ground.normal
-    return np.array([q[X] * nx + q[Z] * nz, q[PHI0], q[PHI1], qd[X], qd[Z], qd[PHI0], qd[PHI1]])
+    return section_state(q, qd, scenario.ground)
 
 
 __all__ = ["NS", "SECTION_NAMES", "StepMap", "StepResult", "mid_stance_section", "swap"]

@@ -319,11 +319,12 @@ def write_gait(res: TuneResult, path: str | Path) -> Path:
 def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scenario, dict]:
     """A stored gait file applied to ``scenario`` (default: the file's scenario by name).
 
-    Returns (scenario with [gait], [contact] and [ground] applied, the [orbit] table).
+    Returns (scenario with [gait], [contact], [ground] and [control] applied, the [orbit] table).
     Start a run on the orbit with ``initial=(np.array(orbit["q0"]), np.array(orbit["qd0"]))``.
     """
     from bipedbench.config import build
     from bipedbench.errors import SpecError
+    from bipedbench.scenarios.control import Control
     from bipedbench.scenarios.scenario import load_scenario, read_gait_file
     from bipedbench.spec import ContactParams, Ground
 
@@ -336,7 +337,8 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
         scen = replace(scenario, gait=build(Gait, data["gait"], "gait"),
                        contact=build(ContactParams, contact, "contact"),
                        ground=build(Ground, data.get("ground", {"slope": scenario.ground.slope}),
-                                    "ground"))
+                                    "ground"),
+                       control=build(Control, data.get("control", {}), "control"))
     except SpecError as err:
         raise err.with_source(str(path)) from None
     return scen, data.get("orbit", {})
