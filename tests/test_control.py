@@ -27,10 +27,14 @@ COMBINATIONS = [(s, e, c) for s in ("level", "slope")
                 for e in ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
                 for c in ("shared", "native") if not (e == "reference" and c == "native")]
 #: the default comparison's combinations without a design that holds, and the measurement why
-#: (docs/control.md): their stored start is no fixed point and shooting stalls above the noise
+#: (docs/control.md): no fixed point to design about, or a step map too rough to linearize
 NO_DESIGN = {
-    ("level", "dart", "native"): "rigid contact: orbit residual 4.2e-2, shooting stalls at 2.1e-2",
-    ("level", "pymunk", "native"): "rigid contact: orbit residual 3.4e-2",
+    ("level", "dart", "native"): "rigid contact: stored orbit residual 4.2e-2, shooting stalls at 2.1e-2",
+    ("level", "pymunk", "native"): "rigid contact: stored orbit residual 3.4e-2, 3.2e-2 from the shared",
+    ("slope", "mujoco", "native"): "rough map: open-loop |λ| 8 / 10 / 85 at difference steps 1, 0.1, 0.01×",
+    ("slope", "pybullet", "native"): "stored orbit residual 1.3e-1",
+    ("slope", "dart", "native"): "no native slope orbit: from the shared one, residual 2.3e-2",
+    ("slope", "drake", "native"): "no native slope orbit: from the shared one, residual 1.3e-2",
 }
 
 
