@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 from bipedbench.tuning.basic_motion import _simulate
@@ -45,7 +46,7 @@ def test_write_gait_reads_back_what_it_wrote(level_orbit, tmp_path):
     assert path.read_text().startswith("# tuned gait: scenario level, engine reference, shared contact\n"
                                        f"# regenerate: {orbit['command']}\n\n[gait]\n")
     scen2, orbit2 = load_gait(path)
-    assert scen2 == scen
+    assert scen2 == replace(scen, control=Control())  # a re-tuned orbit needs its own feedback
     assert orbit2 == {**orbit, "steps_before_fall": -1, "max_multiplier": o.max_multiplier,
                       "stable": o.stable}
     # numpy to Python, a non-finite float as a string (as the hand-written writer did)

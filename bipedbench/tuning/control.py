@@ -144,8 +144,10 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
     text = source.read_text(encoding="utf-8")
     comments = [ln[2:] for ln in text.splitlines() if ln.startswith("# ")]
     data = tomllib.loads(text)
-    orbit = {k: v for k, v in data.get("orbit", {}).items()
-             if k not in ("steps_before_fall", "steps_walked", "push_mps", "push_steps")}
+    orbit = dict(data.get("orbit", {}))
+    if source != path:  # the open-loop walks measured from the other file's orbit
+        for key in ("steps_before_fall", "steps_walked", "push_mps", "push_steps"):
+            orbit.pop(key, None)
     m = d.orbit_multipliers
     orbit.update({
         "engine": engine, "contact": contact, "dt": d.dt, "residual": d.residual,
