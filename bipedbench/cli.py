@@ -307,7 +307,7 @@ def cmd_check_engine(args: argparse.Namespace) -> int:
 
     get_engine(args.engine)  # unknown or unavailable -> error before anything runs
     return _isolated(f"check-engine {args.engine}", check_engine, name=args.engine,
-                     contacts=args.contact, as_json=args.json)
+                     contacts=args.contact, as_json=args.json, friction=args.friction)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -320,6 +320,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
         sweep_engine=args.sweep_engine, sweep_duration=args.sweep_duration,
         workers=args.workers,
     )
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    from bipedbench import robustness
+
+    robustness.stability(engines=args.engines, scenarios=args.scenarios, contacts=args.contact,
+                         out=Path(args.out), workers=args.workers, timeout=args.timeout,
+                         executor=args.executor, scheduler=args.scheduler, grid=args.grid,
+                         steps=args.steps, basin=args.basin,
+                         xd_range=args.xd_range or robustness.XD_RANGE,
+                         phi1d_range=args.phi1d_range or robustness.PHI1D_RANGE,
+                         rtol=args.rtol, force=args.force)
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -441,9 +454,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="recompute the pieces cached under OUT/compass/")
     p.set_defaults(func=cmd_validate)
 
+    p = sub.add_parser("stability", help="push recovery and basin-of-attraction slices per engine, "
+                                         "scenario and contact mode")
+    p.add_argument("--engines", type=at.engine_list("--engines"), default=None,
+                   help="comma-separated (default: all available)")
+    p.add_argument("--scenarios", type=at.name_list("--scenarios"), default="level,slope",
+                   help="comma-separated built-in names or TOML paths (default: %(default)s)")
+    _contacts_arg(p)
+    p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
+    p.add_argument("--grid", type=_positive_int("--grid"), default=21,
+                   help="basin cells per axis (default: %(default)s)")
+    p.add_argument("--steps", type=_positive_int("--steps"), default=10,
+                   help="steps within which a perturbed walk must be back on its orbit "
+                        "(default: %(default)s)")
+    p.add_argument("--basin", action=argparse.BooleanOptionalAction, default=True,
+                   help="run the basin slices (default: yes)")
+    p.add_argument("--xd-range", type=_positive_float("--xd-range"), default=None,
+                   help="m/s, half-width of the basin's hip-velocity axis (default: 0.02, where "
+                        "a MuJoCo level walk still recovers)")
+    p.add_argument("--phi1d-range", type=_positive_float("--phi1d-range"), default=None,
+                   help="rad/s, half-width of the basin's swing-leg-rate axis (default: 0.01)")
+    p.add_argument("--rtol", type=_positive_float("--rtol"), default=0.01,
+                   help="relative width at which the push bisection stops (default: %(default)s)")
+    _parallel_args(p)
+    p.set_defaults(func=cmd_stability)
+
     p = sub.add_parser("check-engine", help="run the conformance suite on one adapter")
     p.add_argument("engine", type=at.engine("engine"), help="registered name or package.module:Class")
     _contacts_arg(p)
+    p.add_argument("--friction", choices=("explicit", "implicit"), default="explicit",
+                   help="how a fixed-step engine applies the shared law's friction (default explicit)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check_engine)
     return parser

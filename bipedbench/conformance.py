@@ -8,6 +8,7 @@ the check needs) / error (the check itself raised).
 
 from __future__ import annotations
 
+import contextvars
 import functools
 import json
 import math
@@ -71,22 +72,31 @@ class HoldProgram:
         return z, z
 
 
+#: how a fixed-step engine applies the shared law's friction in this run of the suite
+FRICTION: contextvars.ContextVar[str] = contextvars.ContextVar("friction", default="explicit")
+
+
+def _contact() -> ContactParams:
+    """The suite's contact law: the default, with the friction evaluation of :data:`FRICTION`."""
+    return ContactParams(friction=FRICTION.get())
+
+
 def _level_scenario() -> Scenario:
     """The foundation issue's fixed test gait (v0 = 0.5, v_sw = 1.7, φ_sw = 0, A = 3.64 cm,
     T_step = 1.035 s, ψ = 0) under the default contact law, on level ground: pinned here,
     independent of the shipped scenarios and tuned gaits."""
-    return Scenario(name="conformance-level", gait=Gait(), contact=ContactParams())
+    return Scenario(name="conformance-level", gait=Gait(), contact=_contact())
 
 
 def _slope_scenario() -> Scenario:
     """The same on the paper's 0.2 rad slope with the knee program at θ = 0.27 rad."""
     return Scenario(name="conformance-slope", ground=Ground(slope=0.2),
-                    gait=Gait(theta=0.27, knee=True), contact=ContactParams())
+                    gait=Gait(theta=0.27, knee=True), contact=_contact())
 
 
 def _setup(spec: BipedSpec, mode: str, dt: float = 1e-4, fixed_hip: bool = False,
            ground: Ground | None = None, contact: ContactParams | None = None) -> SimSetup:
-    return SimSetup(spec, ground or Ground(), contact or ContactParams(), mode, dt,  # type: ignore[arg-type]
+    return SimSetup(spec, ground or Ground(), contact or _contact(), mode, dt,  # type: ignore[arg-type]
                     fixed_hip)
 
 
@@ -124,7 +134,7 @@ def stance_state(spec: BipedSpec, contact: ContactParams, half_angle: float = 0.
 
 
 def check_static_stance(cls: type, mode: str) -> list[CheckResult]:
-    spec, contact = BipedSpec(), ContactParams()
+    spec, contact = BipedSpec(), _contact()
     q0, qd0 = stance_state(spec, contact)
     sim = simulate(cls, _setup(spec, mode), HoldProgram(), q0, qd0, 1.0, stop_on_fall=False)
     if sim.status == "failed":
@@ -353,12 +363,14 @@ def summary_line(results: list[CheckResult]) -> str:
     return f"{count['pass']} passed, {count['unsupported']} unsupported, {failed} failed"
 
 
-def check_engine(name: str, contacts: str = "shared,native", as_json: bool = False) -> int:
+def check_engine(name: str, contacts: str = "shared,native", as_json: bool = False,
+                 friction: str = "explicit") -> int:
     """CLI entry: print each check's row as it ends, then the counts; exit status 0 only if
-    every supported check passed."""
+    every supported check passed. ``friction``: the shared law's friction evaluation."""
     cls = get_engine(name)
+    FRICTION.set(friction)
     if not as_json:
-        print(f"conformance of {cls.name} ({cls.engine_version()})")
+        print(f"conformance of {cls.name} ({cls.engine_version()}), {friction} friction")
         print(TABLE_HEADER, flush=True)
     results = run_suite(cls, tuple(contacts.split(",")),
                         None if as_json else lambda r: print(format_row(r), flush=True))

@@ -240,3 +240,18 @@ def test_implicit_friction_stays_within_the_conformance_tolerances(engine):
     hip, ang = conformance._deviation(sim, ref)
     print(f"{engine}: hip {hip:.2e} m, angles {ang:.2e} rad")
     assert hip <= 1e-3 and ang <= 1e-3, (hip, ang)
+
+
+def test_check_engine_runs_the_suite_with_the_chosen_friction():
+    """``check-engine --friction implicit`` runs every check under the implicit friction."""
+    import contextvars
+
+    from bipedbench import conformance
+
+    def inside() -> tuple[str, str]:
+        conformance.FRICTION.set("implicit")
+        return (conformance._level_scenario().contact.friction,
+                conformance._setup(SPEC, "shared").contact.friction)
+
+    assert contextvars.copy_context().run(inside) == ("implicit", "implicit")
+    assert conformance._level_scenario().contact.friction == "explicit"

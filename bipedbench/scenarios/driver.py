@@ -24,7 +24,7 @@ from bipedbench.contact import ContactLaw
 from bipedbench.engines.base import Capability, SimSetup, mode_capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import Unsupported
-from bipedbench.scenarios.control import StepToStep, section_dt
+from bipedbench.scenarios.control import SteppedProgram, StepToStep, section_dt
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import Ground
@@ -130,8 +130,9 @@ def simulate(
 
     ``program(t)`` gives the prescribed slides' (positions, velocities, accelerations) and
     ``program.arrays(t)`` the same for many times; a program with ``at_section(k, q, qd)``
-    (step-to-step feedback) is told the state at each t = k·``program.period``, which must
-    fall on a recorded sample, before the program is evaluated beyond it. A sample is recorded every
+    (step-to-step feedback) is told the state at each t = k·``program.period`` before the
+    program is evaluated beyond it; that time must fall on an engine step (for a continuous
+    engine, on a recorded sample). A sample is recorded every
     ``record_every`` steps. An engine exception ends the run with status ``failed``; a
     non-finite state with ``diverged``; a fall (when ``stop_on_fall``) with ``fell``.
     """
@@ -211,12 +212,13 @@ def run(
         qd0[X] += scenario.push
     every = max(1, int(round(record_dt / dt)))
     settings: dict = {}
-    if scenario.control.closed_loop:
+    if program is None and scenario.control.closed_loop:
         program = StepToStep(scenario.gait, spec, ground, scenario.control)
-        dt = section_dt(program.period, dt, every, Capability.CONTINUOUS in cls.capabilities)
         settings["control"] = {"kind": scenario.control.kind, "inputs": program.log}
     elif program is None:
         program = JointProgram(scenario.gait, spec, ground)
+    if isinstance(program, SteppedProgram):  # its steps start on engine steps (and samples)
+        dt = section_dt(program.period, dt, every, Capability.CONTINUOUS in cls.capabilities)
     setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
     sim = simulate(cls, setup, program, q0, qd0, duration, stop_on_fall, every)
     return Recording(

@@ -1,0 +1,398 @@
+"""Push recovery and basins of attraction, per engine × scenario × contact mode.
+
+Every run starts from the combination's stored gait and orbit start, with its step-to-step
+feedback when it has one (:func:`~bipedbench.scenarios.scenario.resolve_scenario`), perturbed at
+t = 0, the Poincaré section (mid-stance of leg 0), and lasts (``steps`` + ``SETTLE_STEPS``) ·
+T_step seconds.
+
+* **push**: ``Scenario.push`` (m/s, world frame, +ẋ forward) added to the hip's horizontal
+  velocity; the impulse is ``body.total_mass`` × push (N s).
+* **basin**: the section state s = (h, φ0, φ1, ẋ, ż, φ̇0, φ̇1) of the stored start, with
+  ẋ (m/s) and φ̇1 (the swing leg's rate, rad/s) changed by a grid of offsets, turned back into
+  a full state by :meth:`~bipedbench.tuning.stepmap.StepMap.state` (slides on the program).
+
+Each run is classified from its step table (:func:`~bipedbench.reports.metrics.analyze`,
+labels of :mod:`bipedbench.reports.steps`: a step is ``steady`` when its section state is within
+``ORBIT_TOL`` of the stored orbit start s*). ``steps_to_recover`` is the index of the first step
+from which every later step is steady (None when the last step is not). The outcome is
+
+* ``recovered``: the run ends ``walking``, ``steps_to_recover`` <= ``steps`` and at least
+  ``TAIL_STEPS`` steady steps end it;
+* ``stalled``: no forward step for ``STALL_STEP_PERIODS`` step periods (steps.py);
+* ``fell``: the driver's fall (hip low, leg beyond its limit) or a non-finite state;
+* ``transient``: still walking at the end, but not back on the orbit within ``steps`` steps;
+* ``failed`` / ``timeout``: the engine raised, or the worker crashed or hung.
+
+The largest recoverable push in each direction is found by bisection: from ``PUSH_START`` the
+push doubles while it recovers (up to ``PUSH_CAP``), then the bracket [recovered, not
+recovered] is halved until its width is at most ``rtol`` of its upper end. A combination
+without feedback (open loop, see ``tests/test_control.py``) is run the same way: it falls from
+the orbit start whatever the push, and is reported with push 0 and control ``open-loop``.
+
+The basin's default axes (``XD_RANGE``, ``PHI1D_RANGE``) were measured on MuJoCo, level, shared
+contact: the largest recoverable pushes are +0.0093 / −0.0125 m/s, and a φ̇1 offset of
+±0.005 rad/s recovers while ±0.01 rad/s falls, so ±0.02 m/s × ±0.01 rad/s spans the basin's
+edge (22 % of a 7 × 7 slice recovers). The pushes are of the order of ``ORBIT_TOL`` itself: a
+walk that stays within it from step 0 on counts as recovered at once (``steps_to_recover`` 0).
+
+Every run goes through :func:`bipedbench.parallel.run_tasks` (isolated local workers, or Dask)
+and is cached in ``OUT/stability/runs/`` under a key of the resolved scenario, engine version,
+contact mode, perturbation and run length: an interrupted run resumes where it stopped.
+``OUT/stability.parquet`` holds one row per run, ``OUT/stability_summary.parquet`` one row per
+combination.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import bipedbench
+from bipedbench.cache import read_json, transient
+from bipedbench.engines.base import CONTACT_MODES
+from bipedbench.engines.registry import describe, entries, get_engine
+from bipedbench.errors import SpecError
+from bipedbench.io import atomic_write
+from bipedbench.parallel import default_workers, run_tasks
+from bipedbench.reports.metrics import analyze
+from bipedbench.scenarios.driver import Recording, run
+from bipedbench.scenarios.scenario import Scenario, check_unique_names, read_gait_file, resolve_scenario
+from bipedbench.spec import spec_hash
+
+SETTLE_STEPS = 5  #: steps run beyond ``steps``, so that a recovered walk ends on steady steps
+TAIL_STEPS = 3  #: steady steps a recovered run must end with
+PUSH_START = 0.01  #: m/s, the first push tried
+PUSH_CAP = 1.0  #: m/s, the largest push tried (Scenario.push's bound)
+PUSH_FLOOR = 1e-4  #: m/s, a bracket below this ends the search: no push is recoverable
+OUTCOMES = ("recovered", "transient", "stalled", "fell", "failed", "timeout")
+XD_RANGE = 0.02  #: m/s, default half-width of the basin's ẋ axis (measured: see docstring)
+PHI1D_RANGE = 0.01  #: rad/s, default half-width of the basin's φ̇1 axis (measured: see docstring)
+ROW_COLUMNS = [
+    "engine", "scenario", "contact", "kind", "push_mps", "impulse_ns", "dxd_mps", "dphi1d_radps",
+    "outcome", "steps_to_recover", "steps_total", "status", "reason", "control", "duration_s",
+    "wall_s", "cached", "key",
+]
+
+
+@dataclass(frozen=True)
+class Combo:
+    """One engine × scenario × contact mode, its resolved scenario and stored multipliers."""
+
+    engine: str
+    contact: str
+    scenario: Scenario
+    version: str
+    open_loop_max: float | None  #: ``[orbit].max_multiplier`` of its gait file
+    design_open_loop_max: float | None  #: ``[control_design].open_loop_max`` (central differences)
+    closed_loop_max: float | None  #: ``[control_design].closed_loop_max``, else the Control's
+
+    @property
+    def name(self) -> str:
+        return f"{self.engine}-{self.scenario.name}-{self.contact}"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One perturbed run: a push (m/s) or a basin offset (Δẋ m/s, Δφ̇1 rad/s)."""
+
+    combo: Combo
+    kind: str  #: push | basin
+    push: float = 0.0
+    dxd: float = 0.0
+    dphi1d: float = 0.0
+
+
+def steps_to_recover(phases: list[str]) -> int | None:
+    """The first step index from which every step is ``steady``; None if the last is not."""
+    k = len(phases)
+    while k and phases[k - 1] == "steady":
+        k -= 1
+    return k if k < len(phases) else None
+
+
+def classify(rec: Recording, steps: int) -> dict[str, Any]:
+    """Outcome, steps to recover and the run's status of one recording (module docstring)."""
+    metrics, table = analyze(rec)
+    status, reason = metrics["status"], metrics["reason"]
+    first = steps_to_recover(list(table["phase"]))
+    if status == "walking":
+        ok = first is not None and first <= steps and len(table) - first >= TAIL_STEPS
+        outcome = "recovered" if ok else "transient"
+    elif str(reason or "").startswith("stalled"):
+        outcome = "stalled"
+    elif status in ("fell", "diverged"):
+        outcome = "fell"
+    else:
+        outcome = "failed"
+    return {"outcome": outcome, "steps_to_recover": first, "steps_total": len(table),
+            "status": status, "reason": reason, "control": metrics["control"],
+            "wall_s": rec.wall_s}
+
+
+def run_one(engine: str, scen: Scenario, contact: str, duration: float,
+            initial: tuple[np.ndarray, np.ndarray] | None, steps: int) -> dict[str, Any]:
+    """One run in a worker: ``scen`` (its push included) from ``initial`` (None: its own start),
+    classified."""
+    rec = run(engine, scen, contact, duration=duration, initial=initial)
+    return classify(rec, steps)
+
+
+def _multipliers(scen: Scenario) -> tuple[float | None, float | None, float | None]:
+    """(orbit max |λ|, design open-loop max |λ|, closed-loop max |λ|) of the scenario's gait."""
+    from bipedbench.tuning.tune import gaits_dir
+
+    path = gaits_dir() / scen.gait_source
+    data = read_gait_file(path) if path.is_file() and path.suffix == ".toml" else {}
+    design = data.get("control_design", {})
+    closed = design.get("closed_loop_max") if scen.control.closed_loop else None
+    if closed is None and scen.control.closed_loop:
+        mult = scen.control.multipliers()
+        closed = float(mult[0]) if len(mult) else None
+    return data.get("orbit", {}).get("max_multiplier"), design.get("open_loop_max"), closed
+
+
+def combos(engines: list[str], scenarios: list[str], contacts: list[str]) -> list[Combo]:
+    """The combinations to run (the reference has shared contact only), resolved and checked."""
+    out = []
+    for s in scenarios:
+        for e in engines:
+            for c in contacts:
+                if e == "reference" and c != "shared":
+                    continue
+                scen = resolve_scenario(s, None, e, c)
+                out.append(Combo(e, c, scen, get_engine(e).engine_version(), *_multipliers(scen)))
+    return out
+
+
+def duration_for(scen: Scenario, steps: int) -> float:
+    """s, the length of every run: (steps + SETTLE_STEPS) step periods."""
+    return (steps + SETTLE_STEPS) * scen.gait.T_step
+
+
+def run_key(r: Run, steps: int) -> str:
+    """The cache key of a run: what it depends on, hashed like compare's trials."""
+    c = r.combo
+    return spec_hash(c.scenario, c.engine, c.version, c.contact, bipedbench.__version__, r.kind,
+                     r.push, r.dxd, r.dphi1d, steps, SETTLE_STEPS)
+
+
+def run_path(out: Path, r: Run, steps: int) -> Path:
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{r.combo.name}-{r.kind}")[:80]
+    return out / "stability" / "runs" / f"{safe}-{run_key(r, steps)}.json"
+
+
+def _cached(path: Path) -> dict[str, Any] | None:
+    data = read_json(path)
+    ok = isinstance(data, dict) and data.get("outcome") in OUTCOMES and \
+        isinstance(data.get("steps_total"), int)
+    return data if ok else None
+
+
+def basin_initial(c: Combo, dxd: float, dphi1d: float) -> tuple[np.ndarray, np.ndarray]:
+    """The full start state of a basin cell: the stored start's section state, ẋ and φ̇1 offset."""
+    from bipedbench.tuning.stepmap import StepMap
+
+    sm = StepMap(c.engine, c.scenario, c.contact)
+    ini = c.scenario.initial
+    if not ini.q:
+        raise SpecError("scenario", c.scenario.name, f"{c.name} has no stored orbit start: "
+                        f"no section to perturb ({c.scenario.gait_source})")
+    s = sm.section(np.array(ini.q), np.array(ini.qd))
+    s[3] += dxd
+    s[6] += dphi1d
+    return sm.state(s)
+
+
+@dataclass
+class Runner:
+    """Runs batches of :class:`Run` through ``run_tasks``, from the cache when it can."""
+
+    out: Path
+    steps: int
+    workers: int
+    timeout: float | None
+    executor: str
+    scheduler: str | None
+    force: bool = False
+    ran: int = 0  #: runs computed (not from the cache)
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+    def batch(self, runs: list[Run]) -> list[dict[str, Any]]:
+        """The result rows of ``runs``, in order."""
+        results: list[dict[str, Any] | None] = [None] * len(runs)
+        todo = []
+        for i, r in enumerate(runs):
+            hit = None if self.force else _cached(run_path(self.out, r, self.steps))
+            if hit is not None:
+                results[i] = {**hit, "cached": True}
+            else:
+                todo.append(i)
+        tasks = []
+        for i in todo:
+            r = runs[i]
+            scen = replace(r.combo.scenario, push=r.push)
+            initial = basin_initial(r.combo, r.dxd, r.dphi1d) if r.kind == "basin" else None
+            tasks.append((r.combo.engine, scen, r.combo.contact,
+                          duration_for(scen, self.steps), initial, self.steps))
+        self.ran += len(tasks)
+        for j, status, value in run_tasks(run_one, tasks, self.workers, self.timeout,
+                                          self.executor, self.scheduler):
+            i = todo[j]
+            if status == "ok":
+                res = value
+                if not transient(res):
+                    atomic_write(run_path(self.out, runs[i], self.steps),
+                                 lambda p, v=res: p.write_text(json.dumps(v)))
+            else:
+                res = {"outcome": status, "steps_to_recover": None, "steps_total": 0,
+                       "status": status, "reason": value, "control": None, "wall_s": None}
+            results[i] = {**res, "cached": False}
+        rows = [self._row(r, res) for r, res in zip(runs, results, strict=True)]
+        self.rows += rows
+        return rows
+
+    def _row(self, r: Run, res: dict[str, Any] | None) -> dict[str, Any]:
+        assert res is not None
+        c = r.combo
+        return {"engine": c.engine, "scenario": c.scenario.name, "contact": c.contact,
+                "kind": r.kind, "push_mps": r.push,
+                "impulse_ns": c.scenario.body.total_mass * r.push, "dxd_mps": r.dxd,
+                "dphi1d_radps": r.dphi1d, **res,
+                "duration_s": duration_for(c.scenario, self.steps), "key": run_key(r, self.steps)}
+
+
+@dataclass
+class PushSearch:
+    """Bisection for the largest recoverable push in one direction (sign +1 forward, −1 back)."""
+
+    combo: Combo
+    sign: int
+    rtol: float
+    lo: float = 0.0  #: m/s, largest push magnitude that recovered
+    hi: float | None = None  #: m/s, smallest that did not
+    lo_steps: int | None = None  #: steps to recover at ``lo``
+    runs: int = 0
+
+    def next(self) -> float | None:
+        """The next push magnitude to try (m/s), or None when the search is done."""
+        if self.hi is None:
+            nxt = PUSH_START if self.lo == 0 else 2 * self.lo
+            return None if self.lo >= PUSH_CAP else min(nxt, PUSH_CAP)
+        if self.hi < PUSH_FLOOR or self.hi - self.lo <= self.rtol * self.hi:
+            return None
+        return 0.5 * (self.lo + self.hi)
+
+    def update(self, value: float, row: dict[str, Any]) -> None:
+        self.runs += 1
+        if row["outcome"] == "recovered":
+            self.lo, self.lo_steps = value, row["steps_to_recover"]
+        else:
+            self.hi = value
+
+
+def push_searches(runner: Runner, cs: list[Combo], rtol: float) -> list[PushSearch]:
+    """Bisect every combination's forward and backward push, all searches a round at a time."""
+    searches = [PushSearch(c, s, rtol) for c in cs for s in (1, -1)]
+    while True:
+        active = [(s, v) for s in searches if (v := s.next()) is not None]
+        if not active:
+            return searches
+        rows = runner.batch([Run(s.combo, "push", push=s.sign * v) for s, v in active])
+        for (s, v), row in zip(active, rows, strict=True):
+            s.update(v, row)
+
+
+def basin_runs(c: Combo, grid: int, xd_range: float, phi1d_range: float) -> list[Run]:
+    """The grid × grid basin cells of one combination (ẋ offsets × φ̇1 offsets)."""
+    xs = np.linspace(-xd_range, xd_range, grid) if grid > 1 else np.zeros(1)
+    ps = np.linspace(-phi1d_range, phi1d_range, grid) if grid > 1 else np.zeros(1)
+    return [Run(c, "basin", dxd=float(x), dphi1d=float(p)) for p in ps for x in xs]
+
+
+def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, Any]]
+              ) -> pd.DataFrame:
+    """One row per combination: pushes (m/s, N s), basin fraction, multipliers, Δ to reference."""
+    df = pd.DataFrame(rows, columns=ROW_COLUMNS)
+    out = []
+    for c in cs:
+        fwd, bwd = (next(s for s in searches if s.combo is c and s.sign == sign) for sign in (1, -1))
+        mine = df[(df.engine == c.engine) & (df.scenario == c.scenario.name) & (df.contact == c.contact)]
+        basin = mine[mine.kind == "basin"]
+        m = c.scenario.body.total_mass
+        out.append({
+            "engine": c.engine, "scenario": c.scenario.name, "contact": c.contact,
+            "control": c.scenario.control.kind,
+            "push_fwd_mps": fwd.lo, "push_fwd_ns": m * fwd.lo, "steps_fwd": fwd.lo_steps,
+            "push_bwd_mps": bwd.lo, "push_bwd_ns": m * bwd.lo, "steps_bwd": bwd.lo_steps,
+            "push_runs": fwd.runs + bwd.runs,
+            "basin_cells": len(basin),
+            "basin_recovered": float((basin.outcome == "recovered").mean()) if len(basin)
+            else None,
+            "open_loop_max": c.open_loop_max, "design_open_loop_max": c.design_open_loop_max,
+            "closed_loop_max": c.closed_loop_max,
+        })
+    summary = pd.DataFrame(out)
+    for d in ("fwd", "bwd"):
+        ref = {r.scenario: r[f"push_{d}_mps"] for r in summary.itertuples()
+               if r.engine == "reference"}
+        summary[f"d_ref_{d}_pct"] = [
+            100 * (p / ref[s] - 1) if ref.get(s) else None
+            for p, s in zip(summary[f"push_{d}_mps"], summary.scenario, strict=True)]
+    return summary
+
+
+def stability(
+    engines: str | None = None, scenarios: str = "level,slope", contacts: str = "shared,native",
+    out: Path = Path("reports"), workers: int | None = None, timeout: float | None = 900.0,
+    executor: str = "local", scheduler: str | None = None, grid: int = 21, steps: int = 10,
+    basin: bool = True, xd_range: float = XD_RANGE, phi1d_range: float = PHI1D_RANGE,
+    rtol: float = 0.01, force: bool = False,
+) -> tuple[pd.DataFrame, pd.DataFrame, Runner]:
+    """Run the push searches and basin slices; write and return (runs, summary, runner)."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    names = engines.split(",") if engines else list(entries())
+    infos = {n: describe(n) for n in names}
+    skipped = {n: i["reason"] for n, i in infos.items() if not i["available"]}
+    scen_names = [s for s in scenarios.split(",") if s]
+    modes = [c for c in contacts.split(",") if c]
+    for c in modes:
+        if c not in CONTACT_MODES:
+            raise SpecError("--contact", c, f"must be among {', '.join(CONTACT_MODES)}")
+    check_unique_names(scen_names)
+    for name, value in (("--xd-range", xd_range), ("--phi1d-range", phi1d_range)):
+        if not (math.isfinite(value) and value >= 0):
+            raise SpecError(name, value, "must be a finite number >= 0")
+    if not 0 < rtol < 1:
+        raise SpecError("--rtol", rtol, "must be in (0, 1)")
+    cs = combos([n for n in names if n not in skipped], scen_names, modes)
+    if basin:
+        for c in cs:
+            basin_initial(c, 0.0, 0.0)  # every basin has a section to perturb, before any run
+    runner = Runner(out, steps, workers or default_workers(), timeout, executor, scheduler, force)
+    searches = push_searches(runner, cs, rtol)
+    if basin:
+        runner.batch([r for c in cs for r in basin_runs(c, grid, xd_range, phi1d_range)])
+    runs = pd.DataFrame(runner.rows, columns=ROW_COLUMNS)
+    summary = summarize(cs, searches, runner.rows)
+    atomic_write(out / "stability.parquet", lambda p: runs.to_parquet(p, index=False))
+    atomic_write(out / "stability_summary.parquet", lambda p: summary.to_parquet(p, index=False))
+    with pd.option_context("display.width", 240, "display.max_columns", 30):
+        print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    for name, reason in skipped.items():
+        print(f"skipped {name}: {reason}")
+    print(f"{len(runs)} runs ({runner.ran} computed, {len(runs) - runner.ran} from the cache); "
+          f"wrote {out / 'stability.parquet'}; wall time {time.perf_counter() - t0:.1f} s")
+    return runs, summary, runner
+
+
+__all__ = ["OUTCOMES", "Combo", "PushSearch", "Run", "Runner", "basin_initial", "basin_runs",
+           "classify", "combos", "run_one", "stability", "steps_to_recover", "summarize"]
