@@ -266,8 +266,8 @@ def cmd_control(args: argparse.Namespace) -> int:
 
     get_entry(args.engine)
     _, walks = design_and_check(args.scenario, args.engine, args.contact, args.duration,
-                                args.push, args.write)
-    return 0 if all(status == "walking" for _, status, _ in walks) else 1
+                                args.push, args.write, args.input_scale)
+    return 0 if all(w[1] == "walking" and w[3] == w[2] for w in walks) else 1
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -389,6 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="s, length of each check walk (default 120)")
     p.add_argument("--push", type=float, default=1e-3,
                    help="m/s added to ẋ at t = 0 in the second check walk (default 1e-3)")
+    p.add_argument("--input-scale", type=_positive_float("--input-scale"), default=None,
+                   help="m, the LQR's input weight: the ankle change that costs as much as a "
+                        "1-2 cm, 5-10 cm/s deviation (default 2e-3; 1e-2 on the slope)")
     p.add_argument("--write", action="store_true",
                    help="store the design in the package's gait file when both walks hold")
     p.set_defaults(func=cmd_control)

@@ -34,6 +34,7 @@ NO_DESIGN = {
     ("slope", "mujoco", "native"): "rough map: open-loop |λ| 8 / 10 / 85 at difference steps 1, 0.1, 0.01×",
     ("slope", "pybullet", "native"): "stored orbit residual 1.3e-1",
     ("slope", "dart", "native"): "no native slope orbit: from the shared one, residual 2.3e-2",
+    ("slope", "pymunk", "native"): "rigid contact's noise: the settled walk strays beyond 1e-2",
     ("slope", "drake", "native"): "no native slope orbit: from the shared one, residual 1.3e-2",
 }
 
@@ -109,7 +110,8 @@ def test_every_default_combination_has_a_stable_gait():
 def test_stored_closed_loops_are_inside_the_unit_circle():
     """Every stored design's closed loop, recomputed from its stored Jacobian and gain, is
     inside the unit circle (as recorded), about an open-loop unstable orbit; both its check
-    walks ended walking; every stored open-loop stable orbit's multipliers are inside too."""
+    walks ended walking (every step steady, where the steady count is recorded); every stored
+    open-loop stable orbit's multipliers are inside too."""
     stored = _stored_controls()
     assert len(stored) == len(COMBINATIONS) - len(NO_DESIGN)
     for name, data in stored:
@@ -122,6 +124,7 @@ def test_stored_closed_loops_are_inside_the_unit_circle():
         assert np.max(np.abs(np.linalg.eigvals(J[:, :NS]))) > 1.0, name
         assert [w[1] for w in design["walks"]] == ["walking", "walking"], name
         assert min(w[2] for w in design["walks"]) >= 100, name
+        assert all(w[3] == w[2] for w in design["walks"] if len(w) > 3), name  # all steady
     for path in gaits_dir().glob("*.toml"):
         orbit = tomllib.loads(path.read_text()).get("orbit", {})
         if orbit.get("stable"):

@@ -14,7 +14,7 @@ run from the orbit start, with and without a push, counted in steps.
 
 from __future__ import annotations
 
-import argparse
+import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -25,9 +25,18 @@ import scipy.linalg
 
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import get_engine
-from bipedbench.scenarios.control import NS, NU, Control, augmented, section_dt
+from bipedbench.scenarios.control import (
+    NS,
+    NU,
+    Control,
+    augmented,
+    section_dt,
+    section_state,
+    swap,
+)
 from bipedbench.scenarios.driver import RECORD_DT, run
-from bipedbench.scenarios.scenario import Scenario, resolve_scenario
+from bipedbench.scenarios.gait import Gait
+from bipedbench.scenarios.scenario import Initial, Scenario, resolve_scenario
 from bipedbench.tuning.orbit import solve_orbit
 from bipedbench.tuning.stepmap import StepMap
 
@@ -37,6 +46,10 @@ INPUT_STEP = 2e-4
 #: LQR weights: the deviations (per component) and input size that count as "one"
 STATE_SCALE = np.array([1e-2, 2e-2, 2e-2, 5e-2, 5e-2, 1e-1, 1e-1])
 INPUT_SCALE = 2e-3
+#: a fixed point no better than this is moved to where the controlled walk settles, this often
+SETTLE_RESIDUAL = 1e-6
+SETTLE_ROUNDS = 3
+SETTLE_STEPS = 40  #: steps walked to find where the controlled walk settles
 
 
 @dataclass
@@ -50,8 +63,10 @@ class Design:
     closed_loop: np.ndarray  #: |eig(A − B K)|, largest first
     dt: float  #: s, the engine step of the controlled run
     seconds: float
+    input_scale: float  #: m, the LQR's input weight (see :func:`lqr`)
     start: tuple[np.ndarray, np.ndarray]  #: (q, qd) of s* at t = 0
     orbit_multipliers: np.ndarray  #: complex Floquet multipliers of the refined orbit
+    gait: Gait  #: the gait designed about (A and ψ moved where the walk settled)
 
 
 def controlled_dt(scenario: Scenario, engine: str) -> float:
@@ -86,26 +101,26 @@ def jacobian(mp: StepMap, s: np.ndarray, workers: int = 2, scale: float = 1.0) -
     return J
 
 
-def lqr(jac: np.ndarray) -> np.ndarray:
-    """The discrete LQR gain K (2 × 9) of the augmented system."""
+def lqr(jac: np.ndarray, input_scale: float = INPUT_SCALE) -> np.ndarray:
+    """The discrete LQR gain K (2 × 9) of the augmented system; ``input_scale`` (m) is the
+    input that costs as much as a deviation of ``STATE_SCALE``."""
     A, B = augmented(jac)
-    Q = np.diag(np.concatenate([1 / STATE_SCALE**2, np.full(NU, 1 / INPUT_SCALE**2)]))
-    R = np.eye(NU) / INPUT_SCALE**2
+    Q = np.diag(np.concatenate([1 / STATE_SCALE**2, np.full(NU, 1 / input_scale**2)]))
+    R = np.eye(NU) / input_scale**2
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
 
 
-def design(scenario: Scenario, engine: str, contact: str, workers: int = 2,
-           refine: int = 4, fd_scale: float = 1.0, say=print) -> Design:
-    """A step-to-step controller about ``scenario``'s stored orbit (its ``[control]`` ignored)."""
+def _design_once(scen: Scenario, engine: str, contact: str, workers: int, refine: int,
+                 fd_scale: float, input_scale: float, say) -> Design:
+    """One design about ``scen``'s orbit start (its gait as given)."""
     t0 = time.perf_counter()
-    scen = replace(scenario, control=Control())
     dt = controlled_dt(scen, engine)
     mp = StepMap(engine, scen, contact, dt=dt)
     q0, qd0 = np.array(scen.initial.q), np.array(scen.initial.qd)
-    s0 = mp.section(q0, qd0) if len(q0) else None
-    if s0 is None:
+    if not len(q0):
         raise ValueError(f"{scen.name}: no stored orbit start to design about")
+    s0 = mp.section(q0, qd0)
     if Capability.CONTINUOUS not in get_engine(engine).capabilities:
         mp.calibrate_slides(s0)  # the slides start each step where the walk has them
     orbit = solve_orbit(mp, s0, tol=1e-11, max_iter=refine, workers=workers)
@@ -113,29 +128,72 @@ def design(scenario: Scenario, engine: str, contact: str, workers: int = 2,
     say(f"  fixed point: residual {orbit.residual:.2e} after {orbit.iterations} iterations, "
         f"open-loop max |λ| {orbit.max_multiplier:.3g}")
     J = jacobian(mp, s_star, workers, fd_scale)
-    K = lqr(J)
+    K = lqr(J, input_scale)
     ctrl = Control(kind="step-to-step", section=tuple(map(float, s_star)),
                    gain=tuple(map(float, K.ravel())), jacobian=tuple(map(float, J.ravel())))
     ol = np.sort(np.abs(np.linalg.eigvals(J[:, :NS])))[::-1]
     return Design(ctrl, s_star, orbit.residual, ol, ctrl.multipliers(), dt,
-                  time.perf_counter() - t0, mp.state(s_star), orbit.multipliers)
+                  time.perf_counter() - t0, input_scale, mp.state(s_star), orbit.multipliers,
+                  scen.gait)
+
+
+def _settled(scen: Scenario, d: Design, engine: str, contact: str) -> Scenario:
+    """``scen`` moved to where its controlled walk settles: after ``SETTLE_STEPS`` steps, the
+    section state as the orbit start and the mean of the last inputs folded into A and ψ."""
+    rec = run(engine, replace(scen, control=d.control, duration=SETTLE_STEPS * scen.gait.T_step),
+              contact, dt=d.dt, record_dt=d.dt)  # every engine step recorded: the sections too
+    log = rec.settings["control"]["inputs"]
+    k = log[-1][0]
+    n = int(round(k * scen.gait.T_step / rec.dt))
+    s = section_state(rec.q[n], rec.qd[n], scen.ground)
+    s = swap(s) if k % 2 else s
+    u = np.mean([row[2:] for row in log[-5:]], axis=0)
+    g = scen.gait
+    a_c, a_s = g.A * math.cos(g.psi) + u[0], g.A * math.sin(g.psi) + u[1]
+    gait = replace(g, A=math.hypot(a_c, a_s), psi=math.atan2(a_s, a_c))
+    q0, qd0 = StepMap(engine, replace(scen, gait=gait), contact, dt=d.dt).state(s)
+    return replace(scen, gait=gait, initial=Initial(tuple(map(float, q0)), tuple(map(float, qd0))))
+
+
+def design(scenario: Scenario, engine: str, contact: str, workers: int = 2,
+           refine: int = 4, fd_scale: float = 1.0, input_scale: float = INPUT_SCALE,
+           say=print) -> Design:
+    """A step-to-step controller about ``scenario``'s stored orbit (its ``[control]`` ignored);
+    ``fd_scale`` scales the difference steps, ``input_scale`` is :func:`lqr`'s.
+
+    Where shooting leaves the orbit start short of a fixed point (residual above
+    ``SETTLE_RESIDUAL``, a rough or noisy map), the design is repeated ``SETTLE_ROUNDS`` times
+    about the point where the controlled walk settles (:func:`_settled`); the gait's A and ψ
+    then include the inputs it settled with.
+    """
+    scen = replace(scenario, control=Control())
+    d = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
+    for _ in range(SETTLE_ROUNDS):
+        if d.residual <= SETTLE_RESIDUAL or d.closed_loop[0] >= 1:
+            break
+        scen = _settled(scen, d, engine, contact)
+        say(f"  settled: A {scen.gait.A:.6g} m, psi {scen.gait.psi:.4g} rad")
+        d = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
+    return d
 
 
 def walk(scenario: Scenario, engine: str, contact: str, duration: float,
-         push: float = 0.0) -> tuple[str, int, float]:
-    """(status, touchdowns, s) of a run of ``scenario`` (its control as given)."""
+         push: float = 0.0) -> tuple[str, int, int]:
+    """(status, steps, steady steps) of a ``duration`` s run of ``scenario`` (its control as
+    given) with ẋ pushed by ``push`` m/s at t = 0."""
     from bipedbench.reports.metrics import analyze
 
     rec = run(engine, replace(scenario, push=push), contact, duration=duration)
     metrics, _ = analyze(rec)
-    return rec.status, int(metrics.get("steps_total") or 0), float(rec.sim_s)
+    return metrics["status"], int(metrics["steps_total"]), int(metrics["steps_steady"])
 
 
 def write_control(source: Path, path: Path, d: Design, engine: str, contact: str,
-                  command: str, walks: list[tuple[float, str, int]]) -> None:
+                  command: str, walks: list[tuple[float, str, int, int]]) -> None:
     """Write ``source`` (a stored gait file) to ``path`` with the design's ``[control]`` table
     and its refined fixed point as the ``[orbit]`` start; ``[control_design]`` notes how it was
-    made (``command`` regenerates it) and the check ``walks`` (push m/s, status, steps)."""
+    made (``command`` regenerates it) and the check ``walks`` (push m/s, status, steps, steady
+    steps)."""
     import tomllib
 
     from bipedbench.io import atomic_write
@@ -159,12 +217,16 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
     if source != path:
         orbit["refined_from"] = source.name
     data["orbit"] = orbit
+    if d.gait != Gait(**data["gait"]):  # A and ψ moved to where the controlled walk settled
+        data["gait"].update(A=d.gait.A, psi=d.gait.psi)
+        orbit["settled"] = True
     c = d.control
     data["control"] = {"kind": c.kind, "limit": c.limit, "section": list(c.section),
                        "gain": list(c.gain), "jacobian": list(c.jacobian)}
     data["control_design"] = {
         "dt": d.dt, "residual": d.residual, "open_loop_max": float(d.open_loop[0]),
-        "closed_loop_max": float(d.closed_loop[0]), "walks": [list(w) for w in walks],
+        "closed_loop_max": float(d.closed_loop[0]), "input_scale": d.input_scale,
+        "walks": [list(w) for w in walks],
         "command": command,
     }
     comments = [x for x in comments if not x.startswith("control:")]
@@ -174,13 +236,17 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
 
 def design_and_check(scenario: str, engine: str, contact: str = "shared",
                      duration: float = 120.0, push: float = 1e-3, write: bool = False,
-                     say=print) -> tuple[Design, list[tuple[float, str, int]]]:
+                     input_scale: float | None = None, say=print
+                     ) -> tuple[Design, list[tuple[float, str, int, int]]]:
     """Design feedback for the stored gait of (scenario, engine, contact), walk it ``duration``
     s without and with a push of ẋ (m/s), and with ``write`` store it in the gait file when
-    the closed loop is inside the unit circle and both walks end walking.
+    the closed loop is inside the unit circle and both walks end walking with every step
+    steady (on the orbit).
 
-    Returns the design and the walks (push, status, steps)."""
+    Returns the design and the walks (push, status, steps, steady steps)."""
     from bipedbench.errors import SpecError
+
+    input_scale = input_scale or INPUT_SCALE
     from bipedbench.scenarios.scenario import _stored_gait_for, load_scenario
     from bipedbench.tuning.tune import gait_path
 
@@ -189,42 +255,26 @@ def design_and_check(scenario: str, engine: str, contact: str = "shared",
     if path is None:
         raise SpecError("--scenario", scenario, f"has no stored gait to design about: {why}")
     say(f"{scenario} {engine} {contact}: {path.name}")
-    d = design(scen, engine, contact, say=say)
+    d = design(scen, engine, contact, input_scale=input_scale, say=say)
     say(f"  open loop |λ| {np.array2string(d.open_loop[:3], precision=3)}; closed loop "
         f"{np.array2string(d.closed_loop[:3], precision=3)} ({d.seconds:.0f} s)")
-    controlled = replace(scen, control=d.control)
+    controlled = replace(scen, gait=d.gait, control=d.control,
+                         initial=Initial(tuple(map(float, d.start[0])), tuple(map(float, d.start[1]))))
     walks = []
     for dv in (0.0, push):
-        status, steps, sim = walk(controlled, engine, contact, duration, dv)
-        walks.append((dv, status, steps))
-        say(f"  walk {duration:g} s, push {dv:g} m/s: {status}, {steps} steps, {sim:.1f} s")
+        status, steps, steady = walk(controlled, engine, contact, duration, dv)
+        walks.append((dv, status, steps, steady))
+        say(f"  walk {duration:g} s, push {dv:g} m/s: {status}, {steps} steps, {steady} steady")
     if write:
-        if d.closed_loop[0] >= 1 or any(st != "walking" for _, st, _ in walks):
+        if d.closed_loop[0] >= 1 or any(w[1] != "walking" or w[3] < w[2] for w in walks):
             say("  not written: the closed loop does not hold")
         else:
             own = gait_path(scenario, engine, contact)
+            scale = "" if input_scale == INPUT_SCALE else f" --input-scale {input_scale:g}"
             write_control(path, own, d, engine, contact, f"bipedbench control --engine {engine} "
-                          f"--scenario {scenario} --contact {contact} --write", walks)
+                          f"--scenario {scenario} --contact {contact}{scale} --write", walks)
             say(f"  wrote [control] to {own}")
     return d, walks
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bipedbench.tuning.control",
-                                 description="design step-to-step feedback for a stored gait")
-    ap.add_argument("scenario")
-    ap.add_argument("engine")
-    ap.add_argument("--contact", default="shared", choices=("shared", "native"))
-    ap.add_argument("--duration", type=float, default=120.0, help="s, length of the check walks")
-    ap.add_argument("--push", type=float, default=1e-3, help="m/s, push of the second check walk")
-    ap.add_argument("--write", action="store_true", help="store [control] in the gait file")
-    a = ap.parse_args(argv)
-    _, walks = design_and_check(a.scenario, a.engine, a.contact, a.duration, a.push, a.write)
-    return 0 if all(st == "walking" for _, st, _ in walks) else 1
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 __all__ = ["Design", "controlled_dt", "design", "design_and_check", "jacobian", "lqr", "walk",
