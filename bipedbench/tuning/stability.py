@@ -1,7 +1,7 @@
 """Tuning for stability: the gait whose periodic orbit has the smallest largest |Floquet multiplier|.
 
 :func:`stability_search` minimizes max |λ| of an engine's periodic orbit over some gait fields
-p (issue 13, item 1) by Nelder–Mead, with the orbit condition P(s; p) = s as a constraint: each
+p by Nelder–Mead, with the orbit condition P(s; p) = s as a constraint: each
 candidate p is a Levenberg–Marquardt shooting solve (:func:`~bipedbench.tuning.orbit.solve_orbit`,
 the gait fixed at p) warm-started from the orbit of the nearest converged candidate. A candidate
 counts as converged when its orbit residual (max-norm of P(s) − s) is below :data:`CONVERGED`;
