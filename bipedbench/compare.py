@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,7 +22,7 @@ from bipedbench.cache import load_determinism, load_trial, store_determinism, st
 from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.errors import BipedbenchError, SpecError
-from bipedbench.io import atomic_write
+from bipedbench.io import atomic_write, safe_name
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
@@ -60,7 +59,7 @@ def trial_folder(out: Path, engine: str, scen: Scenario, contact: str) -> Path:
     except Exception:  # noqa: BLE001 - an unavailable engine still gets a folder for its row
         version = "unavailable"
     key = spec_hash(scen, engine, version, contact, bipedbench.__version__)
-    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{engine}-{scen.name}-{contact}")[:80]
+    safe = safe_name(f"{engine}-{scen.name}-{contact}")
     return out / "trials" / f"{safe}-{key}"
 
 

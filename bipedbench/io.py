@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -22,4 +23,10 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
         raise
 
 
-__all__ = ["atomic_write"]
+def safe_name(text: str) -> str:
+    """``text`` as a file name: runs of characters other than letters, digits, ``_.-`` become
+    ``_``, at most 80 characters."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)[:80]
+
+
+__all__ = ["atomic_write", "safe_name"]

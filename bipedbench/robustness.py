@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -60,7 +59,7 @@ from bipedbench.cache import read_json, transient
 from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.errors import SpecError
-from bipedbench.io import atomic_write
+from bipedbench.io import atomic_write, safe_name
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.metrics import analyze
 from bipedbench.scenarios.driver import Recording, run
@@ -92,7 +91,7 @@ class Combo:
     version: str
     open_loop_max: float | None  #: ``[orbit].max_multiplier`` of its gait file
     design_open_loop_max: float | None  #: ``[control_design].open_loop_max`` (central differences)
-    closed_loop_max: float | None  #: ``[control_design].closed_loop_max``, else the Control's
+    closed_loop_max: float | None  #: max |eig(A − B K)| of its design (None: open loop)
 
     @property
     def name(self) -> str:
@@ -151,12 +150,10 @@ def _multipliers(scen: Scenario) -> tuple[float | None, float | None, float | No
 
     path = gaits_dir() / scen.gait_source
     data = read_gait_file(path) if path.is_file() and path.suffix == ".toml" else {}
-    design = data.get("control_design", {})
-    closed = design.get("closed_loop_max") if scen.control.closed_loop else None
-    if closed is None and scen.control.closed_loop:
-        mult = scen.control.multipliers()
-        closed = float(mult[0]) if len(mult) else None
-    return data.get("orbit", {}).get("max_multiplier"), design.get("open_loop_max"), closed
+    mult = scen.control.multipliers() if scen.control.closed_loop else []
+    closed = float(mult[0]) if len(mult) else None
+    return (data.get("orbit", {}).get("max_multiplier"),
+            data.get("control_design", {}).get("open_loop_max"), closed)
 
 
 def combos(engines: list[str], scenarios: list[str], contacts: list[str]) -> list[Combo]:
@@ -185,7 +182,7 @@ def run_key(r: Run, steps: int) -> str:
 
 
 def run_path(out: Path, r: Run, steps: int) -> Path:
-    safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{r.combo.name}-{r.kind}")[:80]
+    safe = safe_name(f"{r.combo.name}-{r.kind}")
     return out / "stability" / "runs" / f"{safe}-{run_key(r, steps)}.json"
 
 

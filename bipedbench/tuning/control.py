@@ -57,7 +57,6 @@ class Design:
     """A step-to-step controller for one (scenario, engine, contact)."""
 
     control: Control
-    s_star: np.ndarray
     residual: float  #: max |P(s*) − s*| on the controlled grid
     open_loop: np.ndarray  #: |Floquet multipliers| of ∂P/∂s, largest first
     closed_loop: np.ndarray  #: |eig(A − B K)|, largest first
@@ -132,7 +131,7 @@ def _design_once(scen: Scenario, engine: str, contact: str, workers: int, refine
     ctrl = Control(kind="step-to-step", section=tuple(map(float, s_star)),
                    gain=tuple(map(float, K.ravel())), jacobian=tuple(map(float, J.ravel())))
     ol = np.sort(np.abs(np.linalg.eigvals(J[:, :NS])))[::-1]
-    return Design(ctrl, s_star, orbit.residual, ol, ctrl.multipliers(), dt,
+    return Design(ctrl, orbit.residual, ol, ctrl.multipliers(), dt,
                   time.perf_counter() - t0, input_scale, mp.state(s_star), orbit.multipliers,
                   scen.gait)
 
@@ -211,7 +210,7 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
         "engine": engine, "contact": contact, "dt": d.dt, "residual": d.residual,
         "converged": d.residual < 1e-9, "multipliers_re": [float(x.real) for x in m],
         "multipliers_im": [float(x.imag) for x in m], "max_multiplier": float(np.max(np.abs(m))),
-        "stable": bool(np.max(np.abs(m)) < 1), "section": [float(x) for x in d.s_star],
+        "stable": bool(np.max(np.abs(m)) < 1), "section": list(d.control.section),
         "q0": [float(x) for x in d.start[0]], "qd0": [float(x) for x in d.start[1]],
     })
     if source != path:
