@@ -26,6 +26,7 @@ from bipedbench.io import atomic_write, safe_name
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
+from bipedbench.reports.stability import section as stability_section
 from bipedbench.reports.steps import DIVERGENCE_TOL, STEP_COLUMNS, divergence_step
 from bipedbench.scenarios.scenario import (
     Scenario,
@@ -321,11 +322,17 @@ def compare(
                  for d in determinism],
     }
     sweeps, broken = stored_sweeps(out)
+    try:
+        stability = stability_section(out, infos)
+    except (OSError, ValueError, KeyError) as err:
+        stability = None
+        broken[out / "stability.parquet"] = f"{type(err).__name__}: {err}"
     sections = [*same_gait, _orbits_section(rows), det_section, *_compass_section(out),
-                *(_broken_section(p, f"Sweep {p.stem}", why) for p, why in broken.items())]
+                *(_broken_section(p, f"Sweep {p.stem}" if p.parent.name == "sweeps" else "Stability", why)
+                  for p, why in broken.items())]
     with _writing(out / "index.html", "; the results tables are written"):
         report = write_report(out, rows, payloads, settings, extra_sections=sections,
-                              sweeps=sweeps)
+                              sweeps=sweeps, stability=stability)
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
     with pd.option_context("display.width", 220, "display.max_columns", 30):
         print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))

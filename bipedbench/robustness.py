@@ -61,7 +61,10 @@ from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.errors import SpecError
 from bipedbench.io import atomic_write, safe_name
 from bipedbench.parallel import default_workers, run_tasks
+from bipedbench.reports.html import render_stability
 from bipedbench.reports.metrics import analyze
+from bipedbench.reports.stability import basin_agreement
+from bipedbench.reports.stability import section as stability_section
 from bipedbench.scenarios.driver import Recording, run
 from bipedbench.scenarios.scenario import Scenario, check_unique_names, read_gait_file, resolve_scenario
 from bipedbench.spec import spec_hash
@@ -314,9 +317,10 @@ def basin_runs(c: Combo, grid: int, xd_range: float, phi1d_range: float) -> list
     return [Run(c, "basin", dxd=float(x), dphi1d=float(p)) for p in ps for x in xs]
 
 
-def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, Any]]
-              ) -> pd.DataFrame:
-    """One row per combination: pushes (m/s, N s), basin fraction, multipliers, Δ to reference."""
+def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, Any]],
+              steps: int) -> pd.DataFrame:
+    """One row per combination: pushes (m/s, N s), basin fraction and its agreement with the
+    reference's cells, multipliers, Δ to the reference's pushes (%)."""
     df = pd.DataFrame(rows, columns=ROW_COLUMNS)
     out = []
     for c in cs:
@@ -334,7 +338,7 @@ def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, 
             "basin_recovered": float((basin.outcome == "recovered").mean()) if len(basin)
             else None,
             "open_loop_max": c.open_loop_max, "design_open_loop_max": c.design_open_loop_max,
-            "closed_loop_max": c.closed_loop_max,
+            "closed_loop_max": c.closed_loop_max, "steps": steps,
         })
     summary = pd.DataFrame(out)
     for d in ("fwd", "bwd"):
@@ -343,6 +347,8 @@ def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, 
         summary[f"d_ref_{d}_pct"] = [
             100 * (p / ref[s] - 1) if ref.get(s) else None
             for p, s in zip(summary[f"push_{d}_mps"], summary.scenario, strict=True)]
+    if len(summary):
+        summary = summary.merge(basin_agreement(df), on=["engine", "scenario", "contact"], how="left")
     return summary
 
 
@@ -351,9 +357,11 @@ def stability(
     out: Path = Path("reports"), workers: int | None = None, timeout: float | None = 900.0,
     executor: str = "local", scheduler: str | None = None, grid: int = 21, steps: int = 10,
     basin: bool = True, xd_range: float = XD_RANGE, phi1d_range: float = PHI1D_RANGE,
-    rtol: float = 0.01, force: bool = False,
+    rtol: float = 0.01, force: bool = False, command: str = "",
 ) -> tuple[pd.DataFrame, pd.DataFrame, Runner]:
-    """Run the push searches and basin slices; write and return (runs, summary, runner)."""
+    """Run the push searches and basin slices; write the tables and the stand-alone page
+    ``OUT/stability.html`` (``command``: the command line it names); return (runs, summary,
+    runner)."""
     t0 = time.perf_counter()
     out = Path(out)
     names = engines.split(",") if engines else list(entries())
@@ -379,15 +387,18 @@ def stability(
     if basin:
         runner.batch([r for c in cs for r in basin_runs(c, grid, xd_range, phi1d_range)])
     runs = pd.DataFrame(runner.rows, columns=ROW_COLUMNS)
-    summary = summarize(cs, searches, runner.rows)
+    summary = summarize(cs, searches, runner.rows, steps)
     atomic_write(out / "stability.parquet", lambda p: runs.to_parquet(p, index=False))
     atomic_write(out / "stability_summary.parquet", lambda p: summary.to_parquet(p, index=False))
+    html = render_stability(stability_section(out, infos), command)
+    atomic_write(out / "stability.html", lambda p: p.write_text(html, encoding="utf-8"))
     with pd.option_context("display.width", 240, "display.max_columns", 30):
         print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for name, reason in skipped.items():
         print(f"skipped {name}: {reason}")
     print(f"{len(runs)} runs ({runner.ran} computed, {len(runs) - runner.ran} from the cache); "
-          f"wrote {out / 'stability.parquet'}; wall time {time.perf_counter() - t0:.1f} s")
+          f"wrote {out / 'stability.parquet'} and {out / 'stability.html'}; "
+          f"wall time {time.perf_counter() - t0:.1f} s")
     return runs, summary, runner
 
 

@@ -51,6 +51,8 @@ def test_push_bisection_cli_and_cache(tmp_path, capsys):
     assert set(runs["kind"]) == {"push"} and {"recovered"} < set(runs["outcome"])
     assert not runs["cached"].any()
     assert "0 from the cache" in first
+    page = (tmp_path / "stability.html").read_text()
+    assert 'data-key="mujoco/level/shared"' in page and "no reference run" in page
     assert main([*ARGS, "--out", str(tmp_path)]) == 0
     assert f"{len(runs)} runs (0 computed" in capsys.readouterr().out
     again = pd.read_parquet(tmp_path / "stability.parquet")

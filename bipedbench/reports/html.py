@@ -327,9 +327,9 @@ def _plot_data(rows: list[dict[str, Any]], payloads: dict[str, dict[str, Any]],
 def render(
     rows: list[dict[str, Any]], payloads: dict[str, dict[str, Any]], settings: dict[str, Any],
     sweeps: dict[str, Any] | None = None, bench: list[dict[str, Any]] | None = None,
-    extra_sections: list[dict[str, Any]] | None = None,
+    extra_sections: list[dict[str, Any]] | None = None, stability: dict[str, Any] | None = None,
 ) -> str:
-    """The report page as a string."""
+    """The report page as a string (``stability``: :func:`bipedbench.reports.stability.section`)."""
     env = Environment(loader=PackageLoader("bipedbench.reports", "templates"),
                       autoescape=select_autoescape(["html", "j2"]))
     template = env.get_template("report.html.j2")
@@ -341,7 +341,18 @@ def render(
         data_json=script_json(_plot_data(rows, payloads, sweeps, bench)),
         human_source="; ".join(PAPER[name].source for name, _, _ in HUMAN_GRF), plotly_js=_plotly_js(),
         extra_sections=extra_sections or [],
+        stability=stability, stability_json=script_json(stability or {}),
     )
+
+
+def render_stability(stability: dict[str, Any], command: str) -> str:
+    """The stand-alone stability page (the report's stability section) as a string."""
+    env = Environment(loader=PackageLoader("bipedbench.reports", "templates"),
+                      autoescape=select_autoescape(["html", "j2"]))
+    return env.get_template("stability.html.j2").render(
+        stability=stability, stability_json=script_json(stability), plotly_js=_plotly_js(),
+        version=bipedbench.__version__, command=command,
+        date=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
 
 
 def write_report(out: Path, rows, payloads, settings, **kw) -> Path:
