@@ -323,7 +323,7 @@ def compare(
     }
     sweeps, broken = stored_sweeps(out)
     try:
-        stability = stability_section(out, infos)
+        stability = stability_section(out)
     except (OSError, ValueError, KeyError) as err:
         stability = None
         broken[out / "stability.parquet"] = f"{type(err).__name__}: {err}"

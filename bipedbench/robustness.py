@@ -39,7 +39,8 @@ Every run goes through :func:`bipedbench.parallel.run_tasks` (isolated local wor
 and is cached in ``OUT/stability/runs/`` under a key of the resolved scenario, engine version,
 contact mode, perturbation and run length: an interrupted run resumes where it stopped.
 ``OUT/stability.parquet`` holds one row per run, ``OUT/stability_summary.parquet`` one row per
-combination.
+combination; an invocation replaces the rows of its own combinations and keeps the others', so
+slices run separately (another grid, another engine) share the tables and the report.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ from bipedbench.io import atomic_write, safe_name
 from bipedbench.parallel import default_workers, run_tasks
 from bipedbench.reports.html import render_stability
 from bipedbench.reports.metrics import analyze
-from bipedbench.reports.stability import basin_agreement
+from bipedbench.reports.stability import basin_agreement, contact_settings
 from bipedbench.reports.stability import section as stability_section
 from bipedbench.scenarios.driver import Recording, run
 from bipedbench.scenarios.scenario import Scenario, check_unique_names, read_gait_file, resolve_scenario
@@ -319,8 +320,8 @@ def basin_runs(c: Combo, grid: int, xd_range: float, phi1d_range: float) -> list
 
 def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, Any]],
               steps: int) -> pd.DataFrame:
-    """One row per combination: pushes (m/s, N s), basin fraction and its agreement with the
-    reference's cells, multipliers, Δ to the reference's pushes (%)."""
+    """One row per combination: pushes (m/s, N s), basin fraction, multipliers (no Δ yet:
+    :func:`against_reference`)."""
     df = pd.DataFrame(rows, columns=ROW_COLUMNS)
     out = []
     for c in cs:
@@ -339,17 +340,43 @@ def summarize(cs: list[Combo], searches: list[PushSearch], rows: list[dict[str, 
             else None,
             "open_loop_max": c.open_loop_max, "design_open_loop_max": c.design_open_loop_max,
             "closed_loop_max": c.closed_loop_max, "steps": steps,
+            "contact_settings": contact_settings(c.engine, c.contact, describe(c.engine)),
         })
-    summary = pd.DataFrame(out)
+    return pd.DataFrame(out)
+
+
+def against_reference(summary: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """``summary`` with Δ to the reference's pushes (%, same scenario) and the basin's agreement
+    with the reference's cells (``basin_agree_ref`` over ``cells_compared``)."""
+    summary = summary.drop(columns=[c for c in ("d_ref_fwd_pct", "d_ref_bwd_pct", "cells_compared",
+                                                "basin_agree_ref") if c in summary])
     for d in ("fwd", "bwd"):
-        ref = {r.scenario: r[f"push_{d}_mps"] for r in summary.itertuples()
+        ref = {r.scenario: getattr(r, f"push_{d}_mps") for r in summary.itertuples()
                if r.engine == "reference"}
         summary[f"d_ref_{d}_pct"] = [
             100 * (p / ref[s] - 1) if ref.get(s) else None
             for p, s in zip(summary[f"push_{d}_mps"], summary.scenario, strict=True)]
     if len(summary):
-        summary = summary.merge(basin_agreement(df), on=["engine", "scenario", "contact"], how="left")
+        summary = summary.merge(basin_agreement(runs), on=["engine", "scenario", "contact"], how="left")
     return summary
+
+
+COMBO_KEY = ["engine", "scenario", "contact"]
+
+
+def merged(path: Path, new: pd.DataFrame) -> pd.DataFrame:
+    """``new`` with the rows of the table already at ``path`` whose combination it does not hold
+    (so the slices of several invocations share one table); a table that does not read back is
+    replaced, with a note."""
+    if not path.is_file():
+        return new
+    try:
+        old = pd.read_parquet(path)
+        keep = ~old.set_index(COMBO_KEY).index.isin(new.set_index(COMBO_KEY).index)
+    except (OSError, ValueError, KeyError) as err:
+        print(f"note: {path} did not read back ({type(err).__name__}: {err}); replaced")
+        return new
+    return pd.concat([old[keep], new], ignore_index=True) if keep.any() else new
 
 
 def stability(
@@ -386,17 +413,19 @@ def stability(
     searches = push_searches(runner, cs, rtol)
     if basin:
         runner.batch([r for c in cs for r in basin_runs(c, grid, xd_range, phi1d_range)])
-    runs = pd.DataFrame(runner.rows, columns=ROW_COLUMNS)
-    summary = summarize(cs, searches, runner.rows, steps)
+    runs = merged(out / "stability.parquet", pd.DataFrame(runner.rows, columns=ROW_COLUMNS))
+    summary = merged(out / "stability_summary.parquet", summarize(cs, searches, runner.rows, steps))
+    summary = against_reference(summary, runs)
     atomic_write(out / "stability.parquet", lambda p: runs.to_parquet(p, index=False))
     atomic_write(out / "stability_summary.parquet", lambda p: summary.to_parquet(p, index=False))
-    html = render_stability(stability_section(out, infos), command)
+    html = render_stability(stability_section(out), command)
     atomic_write(out / "stability.html", lambda p: p.write_text(html, encoding="utf-8"))
     with pd.option_context("display.width", 240, "display.max_columns", 30):
         print(summary.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for name, reason in skipped.items():
         print(f"skipped {name}: {reason}")
-    print(f"{len(runs)} runs ({runner.ran} computed, {len(runs) - runner.ran} from the cache); "
+    n = len(runner.rows)
+    print(f"{n} runs ({runner.ran} computed, {n - runner.ran} from the cache); "
           f"wrote {out / 'stability.parquet'} and {out / 'stability.html'}; "
           f"wall time {time.perf_counter() - t0:.1f} s")
     return runs, summary, runner

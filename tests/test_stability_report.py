@@ -14,10 +14,11 @@ from bipedbench.reports.stability import (
     LATE_OUTCOMES,
     basin_agreement,
     cell_code,
+    contact_settings,
     heat_maps,
     section,
 )
-from bipedbench.robustness import ROW_COLUMNS
+from bipedbench.robustness import ROW_COLUMNS, against_reference, merged
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 STEPS = 10
@@ -42,7 +43,10 @@ def inside(x, p):
 
 
 def summary_row(engine: str, fwd: float, bwd: float, contact: str = "shared") -> dict:
-    return {"engine": engine, "scenario": "level", "contact": contact, "control": "step-to-step",
+    info = {"capabilities": ["native_contact"],
+            "native_contact": [{"parameter": "c", "expressed": False, "how": "rigid"}]}
+    return {"contact_settings": contact_settings(engine, contact, info),
+            "engine": engine, "scenario": "level", "contact": contact, "control": "step-to-step",
             "push_fwd_mps": fwd, "push_fwd_ns": 46.4 * fwd, "steps_fwd": 2,
             "push_bwd_mps": bwd, "push_bwd_ns": 46.4 * bwd, "steps_bwd": 3, "push_runs": 14,
             "basin_cells": 0, "basin_recovered": None, "open_loop_max": 3.4,
@@ -50,17 +54,15 @@ def summary_row(engine: str, fwd: float, bwd: float, contact: str = "shared") ->
 
 
 def write(out, runs: list[dict], summary: list[dict]) -> None:
+    """The two tables as ``bipedbench stability`` writes them (merged into what ``out`` holds)."""
     runs_df = pd.DataFrame(runs, columns=ROW_COLUMNS)
     s = pd.DataFrame(summary)
-    ref = s[s.engine == "reference"].set_index("scenario")
-    for d in ("fwd", "bwd"):
-        s[f"d_ref_{d}_pct"] = [100 * (v / ref.loc[sc, f"push_{d}_mps"] - 1)
-                               for v, sc in zip(s[f"push_{d}_mps"], s.scenario, strict=True)]
     for i, r in s.iterrows():
         mine = runs_df[(runs_df.engine == r.engine) & (runs_df.contact == r.contact)]
         s.loc[i, "basin_cells"] = len(mine)
         s.loc[i, "basin_recovered"] = float((mine.outcome == "recovered").mean())
-    s = s.merge(basin_agreement(runs_df), on=["engine", "scenario", "contact"], how="left")
+    runs_df = merged(out / "stability.parquet", runs_df)
+    s = against_reference(merged(out / "stability_summary.parquet", s), runs_df)
     runs_df.to_parquet(out / "stability.parquet", index=False)
     s.to_parquet(out / "stability_summary.parquet", index=False)
 
@@ -92,9 +94,7 @@ def test_section_verdict_table_and_maps(runs, tmp_path):
     write(tmp_path, runs, [summary_row("reference", 0.010, 0.012), summary_row("mujoco", 0.0102, 0.0119),
                            summary_row("dart", 0.0093, 0.0125),
                            summary_row("pymunk", 0.0, 0.0, contact="native")])
-    infos = {"pymunk": {"capabilities": ["native_contact"],
-                        "native_contact": [{"parameter": "c", "expressed": False, "how": "rigid"}]}}
-    sec = section(tmp_path, infos)
+    sec = section(tmp_path)
     [v] = sec["verdicts"]
     assert v["headline"].startswith("level, shared contact: 1 of 2 engines agree")
     assert v["state"] == "differ"
@@ -114,7 +114,7 @@ def test_section_verdict_table_and_maps(runs, tmp_path):
 
 
 def test_without_a_run_there_is_no_section_and_maps_need_no_summary(runs, tmp_path):
-    assert section(tmp_path, {}) is None
+    assert section(tmp_path) is None
     assert len(heat_maps(pd.DataFrame(runs, columns=ROW_COLUMNS), STEPS)) == 4
 
 
@@ -125,7 +125,7 @@ def test_heat_maps_render_in_headless_chromium(runs, tmp_path):
                            summary_row("dart", 0.0093, 0.0125),
                            summary_row("pymunk", 0.0, 0.0, contact="native")])
     page_path = tmp_path / "stability.html"
-    page_path.write_text(render_stability(section(tmp_path, {}), "bipedbench stability"))
+    page_path.write_text(render_stability(section(tmp_path), "bipedbench stability"))
     errors = []
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
@@ -139,3 +139,22 @@ def test_heat_maps_render_in_headless_chromium(runs, tmp_path):
     assert errors == []
     assert sorted(titles)[0].startswith("dart · level · shared:") and len(titles) == 4
     assert all("(m/s)" in a for a in axes)
+
+
+def test_invocations_merge_by_combination(runs, tmp_path):
+    """A reference slice run on its own joins the engines' tables; a rerun replaces its rows."""
+    engines = [r for r in runs if r["engine"] != "reference"]
+    write(tmp_path, engines, [summary_row("mujoco", 0.0102, 0.0119), summary_row("dart", 0.0093, 0.0125),
+                              summary_row("pymunk", 0.0, 0.0, contact="native")])
+    assert section(tmp_path)["verdicts"][0]["state"] == "incomplete"
+    ref = [r for r in runs if r["engine"] == "reference"]
+    write(tmp_path, ref, [summary_row("reference", 0.010, 0.012)])
+    write(tmp_path, ref, [summary_row("reference", 0.010, 0.012)])
+    table = pd.read_parquet(tmp_path / "stability_summary.parquet").set_index("engine")
+    assert sorted(table.index) == ["dart", "mujoco", "pymunk", "reference"]
+    assert table.loc["mujoco", "d_ref_fwd_pct"] == pytest.approx(2.0)
+    assert table.loc["mujoco", "cells_compared"] == 25
+    assert len(pd.read_parquet(tmp_path / "stability.parquet")) == len(runs)
+    (tmp_path / "stability.parquet").write_text("not parquet")
+    write(tmp_path, ref, [summary_row("reference", 0.010, 0.012)])
+    assert len(pd.read_parquet(tmp_path / "stability.parquet")) == len(ref)

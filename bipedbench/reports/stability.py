@@ -114,12 +114,11 @@ def _push(mps: Any, ns: Any, steps: Any) -> str:
     return f"{mps:.4g} m/s ({ns:.3g} N s{after})"
 
 
-def contact_settings(engine: str, contact: str, infos: dict[str, dict[str, Any]]) -> str:
+def contact_settings(engine: str, contact: str, info: dict[str, Any]) -> str:
     """One line on the contact a row ran: the shared law, or the engine's native kind and the
-    spec parameters it cannot express."""
+    spec parameters it cannot express (``info``: the registry's description of ``engine``)."""
     if contact == "shared":
         return "shared law (the harness's forces)"
-    info = infos.get(engine, {})
     caps = info.get("capabilities", [])
     kind = "compliant" if "native_compliant" in caps else "rigid"
     missing = [m["parameter"] for m in info.get("native_contact", []) if not m.get("expressed")]
@@ -179,16 +178,14 @@ def _frac(x: Any) -> str:
     return "–" if x is None or pd.isna(x) else f"{100 * x:.0f} %"
 
 
-def section(out: Path, infos: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
+def section(out: Path) -> dict[str, Any] | None:
     """The stability section's data (table rows, verdicts, heat maps), or None without a run."""
     loaded = load(out)
     if loaded is None:
         return None
     runs, summary = loaded
-    steps = int(summary["steps"].iloc[0]) if "steps" in summary and len(summary) else 10
-    table = summary.copy()
-    table["contact_settings"] = [contact_settings(e, c, infos)
-                                 for e, c in zip(table.engine, table.contact, strict=True)]
+    steps = int(summary["steps"].max()) if len(summary) else 10
+    table = summary
     rows = []
     for r in table.to_dict("records"):
         rows.append({
