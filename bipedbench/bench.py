@@ -20,6 +20,11 @@ nothing on top of the engine; the aim is ≤ 1.3.
 
 Runs start from the level scenario's mid-stance initial state under its gait program.
 
+When the reference's shared row is measured, :func:`bench_reference` also times its two
+solvers side by side on the same run: the compiled one (the default) and the readable scipy
+one (``ReferenceEngine.compiled = False``), with the speed-up and the largest difference of
+their trajectories.
+
 ``--rollout`` adds MuJoCo's C-level batch (``mujoco.rollout``) for native contact; see
 :func:`mujoco_rollout_bench` for why it needs a variant model. ``--sweep`` times a sweep of
 short trials (``gait.v0`` varied) through :func:`bipedbench.parallel.run_tasks` with 1 and
@@ -75,14 +80,20 @@ def problem(engine: str, contact: str, scenario: str = "level") -> Problem:
     return Problem(cls, setup, JointProgram(scen.gait, spec, ground), q0, qd0, every)
 
 
-def time_harness(p: Problem, steps: int) -> tuple[float, float, str]:
-    """(wall s, CPU s) for ``steps`` steps through ``simulate``, and the run's status."""
+def _harness_run(p: Problem, steps: int) -> tuple[float, float, Any]:
+    """(wall s, CPU s, the simulation) of ``steps`` steps through ``simulate``."""
     t0, c0 = time.perf_counter(), time.process_time()
     sim = simulate(p.cls, p.setup, p.program, p.q0, p.qd0, steps * p.setup.dt,
                    stop_on_fall=False, record_every=p.every)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if sim.status == "failed":
         raise RuntimeError(f"harness run failed: {sim.reason}")
+    return wall, cpu, sim
+
+
+def time_harness(p: Problem, steps: int) -> tuple[float, float, str]:
+    """(wall s, CPU s) for ``steps`` steps through ``simulate``, and the run's status."""
+    wall, cpu, sim = _harness_run(p, steps)
     return wall, cpu, sim.status
 
 
@@ -169,6 +180,50 @@ def bench_engines(
         if b["harness_cpu"] and b["bare_cpu"]:
             row["ratio_cpu"] = b["harness_cpu"] / b["bare_cpu"]
     return [row for row, _ in cases]
+
+
+# --- the reference's two solvers -----------------------------------------------------------
+
+def bench_reference(steps: int = DEFAULT_STEPS, reps: int = DEFAULT_REPS,
+                    scenario: str = "level") -> dict[str, Any]:
+    """The compiled and the readable reference solver through the harness, interleaved, best
+    of ``reps``: steps/s (simulated time / dt per wall s), real-time factor (simulated s per
+    wall s), the speed-up, the wall time of a first compiled run before them (run first in a
+    process, it includes importing numba and loading the kernel from its cache, or compiling
+    it) and the largest difference of the two trajectories' hip coordinates and leg angles
+    (m / rad)."""
+    from bipedbench.engines.reference import ReferenceEngine
+
+    base = problem("reference", "shared", scenario)
+    solvers = {name: Problem(type(f"{name}ReferenceEngine", (ReferenceEngine,),
+                                  {"compiled": name == "compiled"}), base.setup, base.program,
+                             base.q0, base.qd0, base.every)
+               for name in ("compiled", "readable")}
+    first = _harness_run(solvers["compiled"], steps)[0]
+    best = dict.fromkeys(solvers, math.inf)
+    sims = {}
+    for _ in range(max(1, reps)):
+        for name, p in solvers.items():
+            wall, _, sims[name] = _harness_run(p, steps)
+            best[name] = min(best[name], wall)
+    sim_s = steps * base.setup.dt
+    a, b = sims["compiled"].q, sims["readable"].q
+    n = min(len(a), len(b))
+    return {"scenario": scenario, "steps": steps, "simulated_s": sim_s,
+            "compiled_steps_per_s": steps / best["compiled"],
+            "readable_steps_per_s": steps / best["readable"],
+            "compiled_rtf": sim_s / best["compiled"], "readable_rtf": sim_s / best["readable"],
+            "speedup": best["readable"] / best["compiled"], "compiled_first_call_s": first,
+            "max_dev_hip_angles": float(np.max(np.abs(a[:n, :4] - b[:n, :4]), initial=0.0))}
+
+
+def format_reference(r: dict[str, Any]) -> str:
+    """:func:`bench_reference`'s result as one line."""
+    return (f"reference solvers, {r['steps']} steps ({r['simulated_s']:g} s): compiled "
+            f"{r['compiled_steps_per_s']:.0f} steps/s (real-time factor {r['compiled_rtf']:.1f}), "
+            f"readable {r['readable_steps_per_s']:.0f} steps/s ({r['readable_rtf']:.2f}): "
+            f"{r['speedup']:.1f}x; first compiled call {r['compiled_first_call_s']:.2f} s; "
+            f"max |q difference| {r['max_dev_hip_angles']:.1e} m/rad")
 
 
 # --- MuJoCo's batched C-level path ----------------------------------------------------------
@@ -459,6 +514,8 @@ def run_bench(engines: str | None = None, contacts: str = "shared,native",
     out: dict[str, Any] = {"machine": machine(), "steps": steps, "reps": reps,
                            "ratio_aim": RATIO_AIM}
     t0 = time.perf_counter()
+    if (names is None or "reference" in names) and "shared" in modes:  # first: its first call
+        out["reference_solvers"] = bench_reference(steps, reps)
     out["engines"] = bench_engines(names, modes, steps, reps)
     if rollout:
         try:
@@ -472,6 +529,8 @@ def run_bench(engines: str | None = None, contacts: str = "shared,native",
         print(json.dumps(out, indent=2))
         return 0
     print(format_table(out["engines"]).replace("{reps}", str(reps)))
+    if "reference_solvers" in out:
+        print(format_reference(out["reference_solvers"]))
     if "rollout" in out:
         r = out["rollout"]
         if "error" in r:

@@ -14,6 +14,19 @@ each foot is either free or in contact, and the switches (touchdown δ = 0, lift
 k·δ − c·v_n = 0, or for Hunt–Crossley k·δ·(1 + d·δ̇) = 0) are located as events of an
 adaptive 8th-order Runge–Kutta (DOP853), which restarts on the new branch, so the solution is
 accurate to the tolerance across the kinks.
+
+Units: lengths m, angles rad, time s, forces N in the world frame; the integrated state is
+y = (x, z, φ0, φ1, ẋ, ż, φ̇0, φ̇1).
+
+This module, scipy's ``solve_ivp`` on a Python right-hand side, is the readable definition.
+:mod:`bipedbench.engines.reference_kernel` is the same solver compiled with numba (right-hand
+side, step control, dense output and event location, in the same floating-point order), so
+the two agree to rounding. :meth:`ReferenceEngine.integrate` uses the compiled one for the gait
+programs that export their parameters (``kernel_params`` of
+:class:`bipedbench.scenarios.gait.JointProgram` and
+:class:`bipedbench.scenarios.control.SteppedProgram`) and this module's for any other slide
+program, such as the Hermite slides of :meth:`ReferenceEngine.step`; ``compiled = False``
+(class attribute or constructor argument) selects the readable one for every program.
 """
 
 from __future__ import annotations
@@ -52,12 +65,19 @@ class ReferenceEngine:
         Capability.NATIVE_2D,
     })
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = ()
+    #: integrate programs with exported parameters (JointProgram, SteppedProgram) with the
+    #: compiled solver, :mod:`bipedbench.engines.reference_kernel`; False: always the readable one
+    compiled: ClassVar[bool] = True
 
-    def __init__(self, setup: SimSetup, rtol: float = RTOL, atol: float = ATOL):
+    def __init__(self, setup: SimSetup, rtol: float = RTOL, atol: float = ATOL,
+                 compiled: bool | None = None):
+        """``compiled`` overrides the class's choice of solver (None keeps it)."""
         if setup.mode == "native":
             raise ValueError("the reference solver has only the shared contact law")
         self.setup = setup
         self.rtol, self.atol = rtol, atol
+        self._compiled = type(self).compiled if compiled is None else compiled
+        self._physics: np.ndarray | None = None  # the compiled solver's parameter array
         spec = setup.spec
         self.M = spec.total_mass
         self.g = spec.gravity
@@ -300,9 +320,14 @@ class ReferenceEngine:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Integrate from the current time to ``t_samples[-1]``; values at each sample.
 
-        Returns q, qd (n, NQ), grf (n, 2, 2) and joint forces (n, 4) at the sample times.
+        Returns q, qd (n, NQ), grf (n, 2, 2) and joint forces (n, 4) at the sample times. A
+        program with exported parameters goes to the compiled solver (same answers), unless
+        ``compiled`` is off; below is the readable definition.
         """
         t_samples = np.asarray(t_samples, dtype=float)
+        params = self._kernel_params(slides)
+        if params is not None:
+            return self._integrate_compiled(slides, params, t_samples)
         n = len(t_samples)
         ys = np.empty((n, 8))
         modes_at = np.empty((n, 2), dtype=bool)
@@ -347,6 +372,47 @@ class ReferenceEngine:
                 ys[idx:] = np.nan
                 break
         return self._outputs(slides, t_samples, ys, modes_at)
+
+    # --- the compiled solver ---------------------------------------------------------------
+    def _kernel_params(self, slides) -> np.ndarray | None:
+        """The program's parameters if the compiled solver is on and evaluates it, else None."""
+        if not self._compiled:
+            return None
+        from bipedbench.scenarios.control import SteppedProgram
+        from bipedbench.scenarios.gait import JointProgram
+
+        if type(slides).__call__ not in (JointProgram.__call__, SteppedProgram.__call__):
+            return None
+        return slides.kernel_params()
+
+    def _integrate_compiled(self, slides, params: np.ndarray, t_samples: np.ndarray):
+        """:meth:`integrate` by :func:`bipedbench.engines.reference_kernel.integrate`."""
+        from bipedbench.engines import reference_kernel as rk
+
+        if self._physics is None:
+            self._physics = rk.physics(self)
+        if self._modes is None:
+            self._modes = self._initial_modes(self.t, self.y, slides)
+        if self.t < t_samples[-1] - 1e-15 and not np.all(np.isfinite(self.y)):
+            raise ValueError("All components of the initial state `y0` must be finite.")
+        modes = np.array(self._modes, dtype=np.int64)
+        peaks = np.array([i in self._touched for i in (0, 1)], dtype=np.int64)
+        y = self.y.copy()
+        status, t, ys, on_at, recs = rk.integrate(
+            self.t, y, modes, peaks, t_samples, params, self._physics, self.contact_on, self.gated,
+            self.setup.fixed_hip, max(self.rtol, 100 * rk.EPS), self.atol, MAX_STEP)
+        self.t, self.y = float(t), y
+        self._modes = [int(m) for m in modes]
+        self._touched = [i for i in (0, 1) if peaks[i]]
+        self._switches.extend(_switch_entries(recs))
+        if status == rk.STEP_TOO_SMALL:
+            raise RuntimeError(f"reference integration failed at t={self.t:.6f}: Required step "
+                               "size is less than spacing between numbers.")
+        if status == rk.EVENT_SIGN:
+            raise ValueError("f(a) and f(b) must have different signs")
+        if status == rk.EVENT_NO_CONVERGENCE:
+            raise RuntimeError(f"Failed to converge after {rk.BRENT_MAXITER} iterations")
+        return rk.outputs(t_samples, ys, on_at, params, self._physics, self.setup.fixed_hip)
 
     def _outputs(self, slides, t_samples, ys, modes_at):
         n = len(t_samples)
@@ -410,3 +476,21 @@ class ReferenceEngine:
         _, _, grf, jf = self.integrate(hermite, np.array([t0, t0 + dt]))
         self.slides_pos, self.slides_vel = p1.copy(), v1.copy()
         self._last_grf, self._last_jf = grf[0], jf[0]
+
+
+def _switch_entries(recs: np.ndarray) -> list[tuple[float, int, str, tuple[float, float]]]:
+    """The compiled solver's switch records as :meth:`ReferenceEngine.contact_switches` entries,
+    each touchdown's two peaks (normal, vertical force) in the readable solver's order."""
+    from bipedbench.engines import reference_kernel as rk
+
+    out = []
+    for r, row in enumerate(recs):
+        t, foot, kind = float(row[0]), int(row[1]), int(row[2])
+        if kind in (rk.ON, rk.OFF):
+            out.append((t, foot, "on" if kind == rk.ON else "off", (float(row[3]), float(row[4]))))
+        elif kind == rk.PEAK_Z:
+            by_n = recs[r - 1]
+            for k in {int(by_n[5]), int(row[5])}:
+                src = by_n if k == int(by_n[5]) else row
+                out.append((float(src[0]), foot, "peak", (float(src[3]), float(src[4]))))
+    return out

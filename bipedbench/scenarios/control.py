@@ -159,6 +159,20 @@ class SteppedProgram(JointProgram):
             acc[2:] += da[0]
         return pos, vel, acc
 
+    def kernel_params(self) -> np.ndarray:
+        """:meth:`JointProgram.kernel_params` with the period T (s) and the inputs: n steps from k0
+        on, then u_k0, u_k0+1, … (m, 2 each; zero for a step without one)."""
+        params = super().kernel_params()
+        params[6] = self.period
+        if not self.inputs:
+            return params
+        k0, k1 = min(self.inputs), max(self.inputs)
+        table = np.zeros((k1 - k0 + 1, NU))
+        for k, u in self.inputs.items():
+            table[k - k0] = u
+        params[7:] = len(table), k0
+        return np.concatenate([params, table.ravel()])
+
     def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         pos, vel = super().arrays(t)
         if self.inputs:

@@ -66,6 +66,14 @@ class JointProgram:
             pos[i], vel[i], acc[i] = ka * ks, ka * kw * kc, -ka * kw * kw * ks
         return pos, vel, acc
 
+    def kernel_params(self) -> np.ndarray:
+        """The program as floats for a compiled evaluator (:mod:`bipedbench.engines.reference_kernel`):
+        ω rad/s, ψ rad, A m, knee ω rad/s, knee ψ rad, knee amplitude m, T_step s, then the number
+        n of step inputs and the first step k0 they start at (none here, see SteppedProgram)."""
+        g = self.gait
+        return np.array([self.omega, g.psi, g.A, self.knee_omega, g.psi_knee, self.knee_amp,
+                         g.T_step, 0.0, 0.0])
+
     def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities at many times: each (len(t), 4)."""
         g = self.gait
