@@ -148,11 +148,11 @@ def run_one(engine: str, scen: Scenario, contact: str, duration: float,
     return classify(rec, steps)
 
 
-def _multipliers(scen: Scenario) -> tuple[float | None, float | None, float | None]:
+def _multipliers(engine: str, scen: Scenario) -> tuple[float | None, float | None, float | None]:
     """(orbit max |λ|, design open-loop max |λ|, closed-loop max |λ|) of the scenario's gait."""
-    from bipedbench.tuning.tune import gaits_dir
+    from bipedbench.tuning.tune import engine_gaits_dir
 
-    path = gaits_dir() / scen.gait_source
+    path = engine_gaits_dir(engine) / scen.gait_source
     data = read_gait_file(path) if path.is_file() and path.suffix == ".toml" else {}
     mult = scen.control.multipliers() if scen.control.closed_loop else []
     closed = float(mult[0]) if len(mult) else None
@@ -169,7 +169,7 @@ def combos(engines: list[str], scenarios: list[str], contacts: list[str]) -> lis
                 if e == "reference" and c != "shared":
                     continue
                 scen = resolve_scenario(s, None, e, c)
-                out.append(Combo(e, c, scen, get_engine(e).engine_version(), *_multipliers(scen)))
+                out.append(Combo(e, c, scen, get_engine(e).engine_version(), *_multipliers(e, scen)))
     return out
 
 

@@ -48,6 +48,8 @@ def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
         "spec_hash": spec_hash(scen.body, scen.ground, scen.contact, scen.gait),
         "gait_source": scen.gait_source, "slope": scen.ground.slope, "push_mps": scen.push,
     }
+    if scen.gait_warning:
+        row["gait_warning"] = scen.gait_warning
     row.update(metrics)
     row["trajectory_sha256"] = trajectory_digest(rec)
     return {k: _clean(v) for k, v in row.items()}

@@ -21,10 +21,10 @@ from bipedbench.scenarios.control import (
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.gait import JointProgram
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario
-from bipedbench.tuning.tune import gaits_dir
+from bipedbench.tuning.tune import engine_gaits_dir, gaits_dir
 
-COMBINATIONS = [(s, e, c) for s in ("level", "slope")
-                for e in ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
+ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake", "box2d")
+COMBINATIONS = [(s, e, c) for s in ("level", "slope") for e in ENGINES
                 for c in ("shared", "native") if not (e == "reference" and c == "native")]
 #: the default comparison's combinations without a design that holds, and the measurement why
 #: (docs/control.md): no fixed point to design about, or a step map too rough to linearize
@@ -36,6 +36,8 @@ NO_DESIGN = {
     ("slope", "dart", "native"): "no native slope orbit: from the shared one, residual 2.3e-2",
     ("slope", "pymunk", "native"): "rigid contact's noise: the settled walk strays beyond 1e-2",
     ("slope", "drake", "native"): "no native slope orbit: from the shared one, residual 1.3e-2",
+    ("level", "box2d", "native"): "rigid contact: stored orbit residual 2.2e-2, 9.9e-2 from the shared",
+    ("slope", "box2d", "native"): "rigid contact: stored orbit residual 7.0e-2, 3.6e-1 from the shared",
 }
 
 
@@ -89,9 +91,15 @@ def test_control_table_rules():
         resolve_scenario("level", ["control.kind=feedback"])
 
 
+def _gait_files():
+    """Every stored gait file: the core folder's and each plugin engine's own."""
+    folders = {gaits_dir(), *(engine_gaits_dir(e) for e in ENGINES)}
+    return sorted(p for folder in folders for p in folder.glob("*.toml"))
+
+
 def _stored_controls():
     out = []
-    for path in sorted(gaits_dir().glob("*.toml")):
+    for path in _gait_files():
         data = tomllib.loads(path.read_text())
         if "control" in data:
             out.append((path.name, data))
@@ -125,7 +133,7 @@ def test_stored_closed_loops_are_inside_the_unit_circle():
         assert [w[1] for w in design["walks"]] == ["walking", "walking"], name
         assert min(w[2] for w in design["walks"]) >= 100, name
         assert all(w[3] == w[2] for w in design["walks"] if len(w) > 3), name  # all steady
-    for path in gaits_dir().glob("*.toml"):
+    for path in _gait_files():
         orbit = tomllib.loads(path.read_text()).get("orbit", {})
         if orbit.get("stable"):
             m = np.hypot(orbit["multipliers_re"], orbit["multipliers_im"])

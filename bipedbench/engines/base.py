@@ -24,6 +24,14 @@ Optional methods (the driver and the benchmark use them when present; "n/a" othe
   step, in steps (default 0; pymunk's end-of-step position: 1). The driver times the shared
   force, and with it the contact events, by it.
 
+* ``gait_package``: a class attribute, the importable package whose folder holds the
+  engine's tuned gait files ``<scenario>-<engine>-<contact>.toml`` (a plugin ships them as
+  package data). The harness looks a run's gait up there and ``bipedbench tune`` /
+  ``bipedbench control --write`` write there; without it, the core package's
+  ``bipedbench/scenarios/data/gaits/`` (see :func:`bipedbench.engines.registry.gait_package`).
+* ``step_map_resolution``: a class attribute, the smallest change of the section state the
+  engine's step map resolves (rounding noise of a float32 engine; default 0). ``bipedbench
+  tune`` takes its finite differences (100×) and its orbit tolerance (10×) above it.
 * ``foot_state_flat()``: the numbers of ``foot_state()`` as a tuple of 8 plain Python
   floats ``(p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)``, bit-identical to it. The stepped
   driver then evaluates the shared law without building and unpacking two arrays per step

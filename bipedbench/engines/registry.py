@@ -32,6 +32,7 @@ _PROBE = ("import importlib, sys; from bipedbench.parallel import die_with_paren
           "m, _, a = sys.argv[1].partition(':'); getattr(importlib.import_module(m), a)")
 _PROBED: dict[str, tuple[str | None, bool]] = {}  #: target -> (why it cannot load, is it an import error)
 _CHECKED: set[Any] = set()  #: adapter classes that passed :func:`_checked`
+_GAIT_PACKAGES: dict[str, str | None] = {}  #: engine name -> :func:`gait_package`
 
 #: name -> (entry point, pip requirement that makes it importable)
 BUILTIN: dict[str, tuple[str, str | None]] = {
@@ -234,6 +235,22 @@ def describe(name: str) -> dict[str, Any]:
         info.update(available=False, version=None, capabilities=[], native_contact=[],
                     reason=f"{type(err).__name__}: {err}")
     return info
+
+
+def gait_package(name: str) -> str | None:
+    """The importable package whose folder holds engine ``name``'s tuned gait files: its
+    adapter's ``gait_package`` class attribute (a plugin ships its gaits as package data);
+    None for the core package's folder (every built-in, a plugin that declares none, an
+    engine that cannot load). Cached per process."""
+    if name not in _GAIT_PACKAGES:
+        package = None
+        if name not in BUILTIN:
+            try:
+                package = getattr(get_engine(name), "gait_package", None)
+            except (EngineUnavailable, UnknownEngine):
+                package = None
+        _GAIT_PACKAGES[name] = package
+    return _GAIT_PACKAGES[name]
 
 
 def available() -> list[str]:

@@ -10,6 +10,7 @@ live in ``bipedbench/scenarios/data/NAME.toml``.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -63,6 +64,8 @@ class Scenario:
     push: float = num(0.0, within(-1.0, 1.0, "m/s"), "m/s, added to the hip's horizontal velocity at t = 0")
     control: Control = field(default_factory=Control)
     gait_source: str = "scenario"  #: where the gait came from (a tuned gait file, or the scenario)
+    #: one line when the engine runs a gait tuned in another engine (none of its own stored)
+    gait_warning: str = ""
 
     def __post_init__(self) -> None:
         if self.dt > self.duration:
@@ -113,7 +116,8 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
 
 
 #: fields of a scenario that a stored gait need not share with the scenario it was tuned for
-_NOT_CONTENT = ("name", "description", "duration", "gait", "gait_source", "push", "control")
+_NOT_CONTENT = ("name", "description", "duration", "gait", "gait_source", "gait_warning", "push",
+                "control")
 #: the scenario fields a stored orbit start was solved for: a --set that changes one drops the start
 _ORBIT_INPUTS = ("gait", "body", "contact", "ground")
 
@@ -234,6 +238,9 @@ def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto
     except SpecError as err:
         raise (err if err.source else err.with_source(source)) from None
     changes: dict[str, Any] = {"gait_source": path.name}
+    owner = orbit.get("engine")
+    if gait == "auto" and owner and owner != engine:
+        changes["gait_warning"] = borrowed_gait_warning(engine, scen.name, contact, owner, path.name)
     if gait == "reference" or (orbit.get("engine"), orbit.get("contact", "shared")) != (engine,
                                                                                      contact):
         # feedback is designed on one engine's own step map; the same gait runs open loop
@@ -252,6 +259,23 @@ def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto
     return replace(tuned, **changes)
 
 
+def borrowed_gait_warning(engine: str, scenario: str, contact: str, owner: str, file: str) -> str:
+    """The one-line warning of a run on a gait tuned in another engine."""
+    return (f"{engine} has no tuned gait for {scenario} ({contact} contact): it runs {owner}'s "
+            f"{file}, whose periodic orbit is not one of {engine}'s (tune one: bipedbench tune "
+            f"--engine {engine} --scenario {scenario} --contact {contact})")
+
+
+_WARNED: set[str] = set()  #: warnings printed in this process
+
+
+def _warn_once(message: str) -> None:
+    """``message`` on stderr as a bipedbench warning, once per process."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        print(f"bipedbench: warning: {message}", file=sys.stderr)
+
+
 def resolve_scenario(
     name_or_path: str | Path, overrides: list[str] | None = None, engine: str | None = None,
     contact: str = "shared", gait: str = "auto",
@@ -265,6 +289,8 @@ def resolve_scenario(
     if engine is None:
         return _with_cli_overrides(scen, overrides)
     tuned = with_tuned_gait(scen, engine, contact, gait)
+    if tuned.gait_warning:
+        _warn_once(tuned.gait_warning)
     out = _with_cli_overrides(tuned, overrides)
     changed = [k for k in _ORBIT_INPUTS if getattr(out, k) != getattr(tuned, k)]
     if changed and tuned.initial.q and out.initial == tuned.initial:

@@ -17,7 +17,9 @@
 With ``seed`` (a stored gait file, or an :class:`~bipedbench.tuning.orbit.Orbit`) it starts
 at step 3 from that orbit (how the engines are seeded from the reference).
 
-Gait file (``bipedbench/scenarios/data/gaits/<scenario>-<engine>-<contact>.toml``)::
+Gait file (``<scenario>-<engine>-<contact>.toml`` in the engine's gait folder,
+:func:`engine_gaits_dir`: ``bipedbench/scenarios/data/gaits/`` for the built-ins, the plugin's
+``gait_package`` for a plugin)::
 
     [gait]      the Gait fields, loadable into a Scenario (v0, v_sw, phi_sw, phi0: the
                 orbit's section state expressed as the mid-stance initial condition)
@@ -44,6 +46,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.state import PHI1
@@ -82,12 +85,32 @@ class TuneResult:
 
 
 def gaits_dir() -> Path:
-    """The package's folder of stored tuned gaits."""
+    """The core package's folder of stored tuned gaits (the built-in engines')."""
     return Path(str(resources.files("bipedbench.scenarios") / "data" / "gaits"))
 
 
+def engine_gaits_dir(engine: str) -> Path:
+    """The folder of ``engine``'s stored tuned gaits: a plugin's own (the package its adapter
+    names in ``gait_package``, shipped as package data), else the core package's."""
+    from bipedbench.engines.registry import gait_package
+
+    package = gait_package(engine)
+    return gaits_dir() if package is None else Path(str(resources.files(package)))
+
+
 def gait_path(scenario_name: str, engine: str, contact: str = "shared") -> Path:
-    return gaits_dir() / f"{scenario_name}-{engine}-{contact}.toml"
+    """The stored gait file of ``engine`` for a scenario and contact mode (it may not exist)."""
+    return engine_gaits_dir(engine) / f"{scenario_name}-{engine}-{contact}.toml"
+
+
+def step_map_resolution(engine: str) -> float:
+    """The smallest change of the section state ``engine``'s step map resolves (its adapter's
+    optional ``step_map_resolution``, e.g. float32 rounding noise; 0: smooth to float64)."""
+    from bipedbench.engines.registry import get_engine
+
+    if engine == "reference":
+        return 0.0
+    return float(getattr(get_engine(engine), "step_map_resolution", 0.0))
 
 
 # --- seeding ---------------------------------------------------------------------------------
@@ -154,7 +177,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     search and starts shooting from that orbit. ``free``: gait fields solved for with the
     orbit in the reference (step 2), fixed afterwards. ``restitution_zero`` sets the shared
     law's damping to 1e4 N s/m (see the module notes). ``out``: the file to write (default:
-    none; pass ``"default"`` for the package's ``<scenario>-<engine>-<contact>.toml``).
+    none; pass ``"default"`` for ``<scenario>-<engine>-<contact>.toml`` in the engine's own
+    gait folder, :func:`engine_gaits_dir`).
     ``contact_overrides`` (e.g. ``{"v_eps": 0.05}``) changes the shared law's parameters
     after the seed file's ``[contact]`` is applied (to re-solve an orbit for a new law).
     ``engine_free`` (e.g. ``("T_step",)``): gait fields left free in step 3 too, at the
@@ -210,7 +234,11 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     # step map jumps (by ~1e-4) where a touchdown or lift-off moves across one time step:
     # when the smooth piece's fixed point lies across such a jump, move the time grid
     # (dt = T_step / N for another N, shifting the grid's phase at touchdown) and retry.
-    h = 1e-6 if engine == "reference" else 1e-8
+    # an engine whose step map is noisy below some level (float32) gets differences and a
+    # tolerance above it
+    resolution = step_map_resolution(engine)
+    h = 1e-6 if engine == "reference" else max(1e-8, 100.0 * resolution)
+    tol = max(tol, 10.0 * resolution)
     final = None
     n0 = max(1, round(scenario.gait.T_step / scenario.dt))
     if engine_free:
@@ -240,7 +268,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     assert final is not None
     say(f"{engine}: orbit residual {final.residual:.2e} in {final.iterations} iterations, "
         f"multipliers |.| {np.round(np.abs(final.multipliers[:3]), 4)}")
-    scen_final = replace(scenario, gait=gait_from_section(mp, final.s, final.gait))
+    # open loop: a seed file's [control] was designed on the seed engine's orbit
+    scen_final = replace(scenario, gait=gait_from_section(mp, final.s, final.gait), control=Control())
     q0, qd0 = mp.state(final.s)
     steps, fell, _ = walk_from(engine, scen_final, q0, qd0, contact, max_steps, mp.dt)
     say(f"{engine}: walks {steps} steps from the orbit ({'fell' if fell else 'still walking'})")
@@ -324,7 +353,6 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
     """
     from bipedbench.config import build
     from bipedbench.errors import SpecError
-    from bipedbench.scenarios.control import Control
     from bipedbench.scenarios.scenario import load_scenario, read_gait_file
     from bipedbench.spec import ContactParams, Ground
 
@@ -354,8 +382,9 @@ def stored_orbit(scenario: Scenario, orbit: dict) -> Orbit:
                  engine=orbit["engine"])
 
 
-__all__ = ["RESTITUTION_ZERO_C", "TuneResult", "gait_path", "gait_toml", "gaits_dir", "load_gait",
-           "seed_search", "stored_orbit", "tune", "walk_from", "write_gait"]
+__all__ = ["RESTITUTION_ZERO_C", "TuneResult", "engine_gaits_dir", "gait_path", "gait_toml",
+           "gaits_dir", "load_gait", "seed_search", "step_map_resolution", "stored_orbit", "tune",
+           "walk_from", "write_gait"]
 
 
 def _main_args(args: list[str]) -> dict[str, Any]:
