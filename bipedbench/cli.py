@@ -144,6 +144,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     row, rec = value if status == "ok" else ({
         "engine": args.engine, "scenario": scen.name, "contact": args.contact, "status": status,
         "reason": value}, None)
+    if rec is not None and scen.name == "compass-gait":
+        from bipedbench.validation.compass_run import run_fields
+
+        row.update(run_fields(rec))
     if args.out:
         out = Path(args.out)
         try:
@@ -331,7 +335,8 @@ def cmd_stability(args: argparse.Namespace) -> int:
                          steps=args.steps, basin=args.basin,
                          xd_range=args.xd_range or robustness.XD_RANGE,
                          phi1d_range=args.phi1d_range or robustness.PHI1D_RANGE,
-                         rtol=args.rtol, force=args.force)
+                         rtol=args.rtol, force=args.force,
+                         command="bipedbench " + " ".join(sys.argv[1:]))
     return 0
 
 
@@ -376,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=_positive_int("--budget"), default=30,
                    help="--objective stability: candidate orbits solved (default 30)")
     p.add_argument("--out", type=at.out_file(), default=None,
-                   help="gait TOML to write (default: the package's data/gaits/ file; with "
+                   help="gait TOML to write (default: the engine's gait folder, a plugin's own; with "
                         "--objective stability SCENARIO-ENGINE-CONTACT-stable.toml here)")
     p.set_defaults(func=cmd_tune)
 

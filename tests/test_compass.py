@@ -1,4 +1,4 @@
-"""The passive compass gait (issue 9): the published rigid model and the engines' periodic gait."""
+"""The passive compass gait: the published rigid model and the engines' periodic gait."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from bipedbench.scenarios.scenario import load_scenario
 from bipedbench.validation.compass import (
     ALPHA,
     TOLERANCE,
+    TOUCH_DEPTH,
     EngineCompassMap,
     RigidCompass,
     compass_report_section,
@@ -38,6 +39,7 @@ def test_scenario_is_the_published_walker(scen):
     assert (b.torso_mass, b.leg_mass, b.leg_length, b.leg_com, b.foot_offset) == (10, 5, 1, 0.5, 1)
     assert scen.ground.slope == pytest.approx(-math.radians(3))
     assert scen.contact.touchdown == "ahead"
+    assert scen.contact.friction == "implicit"
     assert scen.gait.A == 0 and not scen.gait.knee
     assert scen.dt == 1e-4
 
@@ -112,21 +114,44 @@ def test_reduced_section_round_trip(scen, published):
     assert np.allclose(expand_section(reduce_section(s, scen), scen), s, atol=1e-12)
     q, _ = EngineCompassMap("reference", scen).state(s)
     mp = EngineCompassMap("reference", scen)
-    assert abs(mp._delta(q, 1)) < 1e-12 and mp._delta(q, 0) > 0
+    # the landing foot just touching (TOUCH_DEPTH in), the stance foot pressed in
+    assert mp._delta(q, 1) == pytest.approx(TOUCH_DEPTH, abs=1e-14) and mp._delta(q, 0) > 0
 
 
 def test_reference_finds_the_passive_gait(scen, published):
-    """Shooting in the reference (settling iterations only, to stay fast): its period and
-    impact angle agree with the published model within 1 % and the map contracts."""
-    cyc = find_engine_cycle("reference", scen, seed_section(published, scen), settle=3,
-                            newton=0, multipliers=False)
-    assert cyc.history[-1] < cyc.history[0]
-    assert cyc.residual < 0.03
+    """Shooting in the reference converges (residual ≤ 1e-8); period and impact angle agree
+    with the published model, post-impact rates with the spec's rigid model, and the map
+    contracts like the rigid one."""
+    rigid = RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle()
+    cyc = find_engine_cycle("reference", scen, seed_section(rigid, scen))
+    assert cyc.converged and cyc.residual <= 1e-8, cyc.history
     assert cyc.period == pytest.approx(published.period, rel=TOLERANCE)
     assert cyc.theta == pytest.approx(published.theta, rel=TOLERANCE)
+    assert cyc.post_rates == pytest.approx(tuple(rigid.post[2:]), rel=0.02)
     # a step the length of the published one, the landing foot stopping within ~5 ms
     assert cyc.step_length == pytest.approx(published.step_length, rel=0.02)
     assert 0 < cyc.impact_duration < 0.01
+    assert cyc.max_multiplier == pytest.approx(rigid.max_multiplier, abs=0.1)
+
+
+@pytest.mark.parametrize("coordinate", [1, 3])
+def test_stepped_step_map_is_smooth(scen, published, coordinate):
+    """A stepped engine's step map has one derivative from 1e-8 to 1e-6 (no event between
+    the engine's time steps, no cubic through end-of-step velocities)."""
+    from bipedbench.validation.compass import available_engines
+
+    if "mujoco" not in available_engines(("mujoco",)):
+        pytest.skip("mujoco not installed")
+    mp = EngineCompassMap("mujoco", scen)
+    u = reduce_section(seed_section(published, scen), scen)
+
+    def P(v):
+        return reduce_section(mp.step(expand_section(v, scen)).s_next, scen)
+
+    base = P(u)
+    e = np.eye(6)[coordinate]
+    d_small, d_large = ((P(u + h * e) - base) / h for h in (1e-8, 1e-6))
+    assert np.allclose(d_small, d_large, rtol=1e-2, atol=1e-2 * np.abs(d_large).max())
 
 
 def test_report_section_shape():
@@ -146,15 +171,15 @@ ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
 @pytest.mark.slow
 @pytest.mark.parametrize("engine", ENGINES)
 def test_every_engine_finds_the_passive_gait(engine, published):
-    """The issue's check: at the scenario's (stiffest stable) contact at dt = 1e-4 every
-    engine finds the periodic passive gait, period and impact angle within 1 %."""
+    """At the scenario's contact at dt = 1e-4 every engine finds the periodic passive gait
+    (residual ≤ 1e-8), period and impact angle within the tolerance."""
     from bipedbench.validation.compass import available_engines
 
     if engine not in available_engines((engine,)):
         pytest.skip(f"{engine} not installed")
     scen = scenario_at(load_scenario("compass-gait").contact.k)
     cyc = find_engine_cycle(engine, scen, seed_section(published, scen))
-    assert cyc.converged, cyc.reason
+    assert cyc.converged and cyc.residual <= 1e-8, cyc.reason
     assert cyc.period == pytest.approx(published.period, rel=TOLERANCE)
     assert cyc.theta == pytest.approx(published.theta, rel=TOLERANCE)
 
@@ -213,3 +238,15 @@ def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
     # mid-swing: the stance leg near the vertical, the swing leg ahead of it
     phi = np.array(run_scen.initial.q)[[2, 3]]
     assert abs(phi.min() - ALPHA) < 0.1 and phi.max() > phi.min()
+
+
+def test_rigid_period_doubling_slope():
+    """The published walker's period-one gait doubles where a multiplier passes −1: just
+    below that slope the margin is positive, just above it negative."""
+    from bipedbench.validation.compass import flip_margin, period_doubling_slope
+
+    deg, cyc = period_doubling_slope(tol_deg=1e-4)
+    assert 4.25 < deg < 4.5
+    assert flip_margin(cyc) == pytest.approx(0.0, abs=1e-3)
+    above = RigidCompass.published(-math.radians(deg + 0.01)).limit_cycle(cyc.x)
+    assert flip_margin(above) < 0 < flip_margin(cyc)

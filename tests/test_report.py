@@ -140,7 +140,8 @@ def test_compass_rows_appear_once_with_a_result_column():
     engines = [r[0] for r in sec["rows"][2:]]
     assert engines == ["mujoco", "mujoco (sweep)"]
     assert "converged" not in sec["header"] and sec["header"][-2:] == ["orbit residual", "result"]
-    assert [r[-1] for r in sec["rows"][2:]] == ["within 1 %", "no periodic gait (residual ≥ 5e-3)"]
+    assert [r[-1] for r in sec["rows"][2:]] == ["within the tolerances",
+                                               "no periodic gait (residual > 1e-08)"]
 
 
 @pytest.fixture(scope="module")

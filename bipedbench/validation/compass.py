@@ -24,15 +24,19 @@ What this module computes:
   inertia, the 1 g point feet), and its period-one limit cycle by Newton shooting on the
   post-impact Poincaré section (:meth:`RigidCompass.limit_cycle`, a :class:`RigidCycle`).
 * :class:`EngineCompassMap`: the same gait in any registered engine through the driver with the
-  shared contact law (``contact.touchdown = "ahead"``, the scuffing treatment). Section: the
+  shared contact law (``contact.touchdown = "ahead"``, the scuffing treatment; implicit
+  friction, whose explicit form chatters under the heel strike's ~40 BW). Section: the
   instant the landing foot touches the ground (its penetration δ crosses 0), legs relabelled
   (the leg in stance = leg 0), the position along the ground dropped: the 7-vector of
-  :mod:`bipedbench.tuning.stepmap` (h, φ0, φ1, ẋ, ż, φ̇0, φ̇1). Each evaluation runs one
-  step through :func:`bipedbench.scenarios.driver.run` sampled every dt and locates the next
-  touchdown by cubic Hermite interpolation of the samples. :func:`find_engine_cycle` solves
-  P(s) = s by Newton with a finite-difference Jacobian (its eigenvalues: the Floquet
-  multipliers per step) and reports the step period, θ at touchdown, the leg rates just after
-  the impact (when the trailing foot's force first returns to zero) and the impact duration.
+  :mod:`bipedbench.tuning.stepmap` (h, φ0, φ1, ẋ, ż, φ̇0, φ̇1). Each evaluation starts an
+  engine at a touchdown (so the impact begins on its time grid), runs one step through
+  :func:`bipedbench.scenarios.driver.run` sampled every dt and locates the next touchdown
+  between the samples (linearly in a stepped engine, whose end-of-step velocities a cubic
+  would bend; by a cubic on the last free-flight samples in the continuous reference): the
+  map is then smooth, and :func:`find_engine_cycle` solves P(s) = s by chord Newton with a
+  finite-difference Jacobian to a residual of ~1e-11 (its eigenvalues: the Floquet
+  multipliers per step). It reports the step period, θ at touchdown, the leg rates just after
+  the impact (when the landing foot has stopped) and the impact duration.
 * :func:`run_compass_validation` (all engines, the stiffness sweep, a JSON): its independent
   :class:`Piece` s (one engine at one stiffness) run in the isolated workers of
   :func:`bipedbench.parallel.run_tasks` and are cached under ``OUT/compass/`` by the hash of
@@ -53,7 +57,11 @@ from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
+from bipedbench.contact import normal_terms
+from bipedbench.engines.base import Capability
+from bipedbench.engines.registry import get_engine
 from bipedbench.scenarios.scenario import Scenario, load_scenario
 from bipedbench.spec import BipedSpec, spec_hash
 from bipedbench.state import NQ, PHI0, PHI1, X, Z
@@ -346,11 +354,48 @@ class RigidCompass:
         return DP
 
 
+def flip_margin(cycle: RigidCycle) -> float:
+    """1 + the most negative real Floquet multiplier (+1 when there is none): it crosses zero
+    where the period-one gait doubles."""
+    real = [m.real for m in cycle.multipliers if abs(m.imag) < 1e-9 and m.real < 0]
+    return 1.0 + min(real) if real else 1.0
+
+
+def period_doubling_slope(lo_deg: float = SLOPE_DEG, hi_deg: float = 6.0, step_deg: float = 0.25,
+                          tol_deg: float = 1e-6) -> tuple[float, RigidCycle]:
+    """The downhill slope (deg) at which the published rigid walker's period-one gait first
+    doubles (a multiplier through −1), and its cycle there: natural continuation in slope from
+    ``lo_deg`` in steps of ``step_deg``, then bisection to ``tol_deg``."""
+    def cycle(deg: float, x0: np.ndarray | None) -> RigidCycle:
+        return RigidCompass.published(-math.radians(deg)).limit_cycle(x0)
+
+    a, ca = lo_deg, cycle(lo_deg, None)
+    if flip_margin(ca) <= 0:
+        raise ValueError(f"the gait at {lo_deg}° has already doubled")
+    while a < hi_deg:
+        b = min(a + step_deg, hi_deg)
+        cb = cycle(b, ca.x)
+        if flip_margin(cb) <= 0:
+            break
+        a, ca = b, cb
+    else:
+        raise ValueError(f"no period doubling between {lo_deg}° and {hi_deg}°")
+    while b - a > tol_deg:
+        m = 0.5 * (a + b)
+        cm = cycle(m, ca.x)
+        a, ca, b = (m, cm, b) if flip_margin(cm) > 0 else (a, ca, m)
+    return 0.5 * (a + b), ca
+
+
 # =============================================================================================
 # The same gait in an engine (shared contact law, touchdown = "ahead")
 # =============================================================================================
-HORIZON = 0.85  #: s, simulated per step-map evaluation: the step period (0.74 s) and a margin
+HORIZON = 0.78  #: s, simulated per step-map evaluation: the step period (0.74 s) and a margin
 MAX_HORIZON = 2.0  #: s, the longest simulated when looking for the next touchdown
+TOUCH_DEPTH = 1e-10  #: m, the landing foot's penetration where a step of the map starts
+#: the impact ends when the landing foot's normal velocity has decayed to this fraction of its
+#: value at touchdown
+IMPACT_END = 0.02
 SECTION = ("h", "phi_stance", "phi_landing", "xd", "zd", "phid_stance", "phid_landing")
 
 
@@ -381,8 +426,7 @@ class EngineCompassMap:
     s = (h, φ_stance, φ_landing, ẋ, ż, φ̇_stance, φ̇_landing) at the instant the landing
     foot (leg 1) touches the ground (its δ = 0) while the stance foot (leg 0) carries the
     walker. The map runs one step through the driver (sampled every dt) and locates the
-    next touchdown of leg 0 by cubic Hermite interpolation between the two samples that
-    bracket its δ = 0 crossing.
+    next touchdown of leg 0 between the samples that bracket it (:meth:`_crossing`).
     """
 
     def __init__(self, engine: str, scenario: Scenario, horizon: float = HORIZON):
@@ -392,13 +436,19 @@ class EngineCompassMap:
         self.s0 = spec.foot_offset
         self.n = np.array(ground.normal)
         self.t = np.array(ground.tangent)
+        cls = get_engine(engine)
+        self.continuous = Capability.CONTINUOUS in cls.capabilities  #: exact samples, no steps
+        #: dt, when the engine's law sees the feet after a step's start (bipedbench.scenarios.driver)
+        self.lag = float(getattr(cls, "foot_state_lag", 0.0))
 
     def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Full (q, qd) for section state s, the stance foot near along = 0."""
+        """Full (q, qd) for section state s, the stance foot near along = 0, the walker
+        ``TOUCH_DEPTH`` lower than s says: the landing foot's δ = 0 of the section is otherwise
+        a rounding error whose sign decides whether the law's first step applies its damping."""
         q, qd = np.zeros(NQ), np.zeros(NQ)
         u0 = np.array([math.sin(s[1]), -math.cos(s[1])])
         along = -self.s0 * float(u0 @ self.t)
-        q[X], q[Z] = along * self.t + s[0] * self.n
+        q[X], q[Z] = along * self.t + (s[0] - TOUCH_DEPTH) * self.n
         q[PHI0], q[PHI1] = s[1], s[2]
         qd[X], qd[Z], qd[PHI0], qd[PHI1] = s[3], s[4], s[5], s[6]
         return q, qd
@@ -421,71 +471,127 @@ class EngineCompassMap:
         vz = qd[:, Z] - sd * np.cos(phi) + s * np.sin(phi) * phid
         return vx * self.n[0] + vz * self.n[1]
 
+    def _law_state(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (q, qd) whose feet the engine's law sees at a sample: ``foot_state_lag`` dt later."""
+        return q + self.lag * self.scenario.dt * qd, qd
+
+    def _gap(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """m, the swing foot's (leg 0) penetration as the law sees it (> 0: touching)."""
+        return self._delta(self._law_state(q, qd)[0], 0)
+
+    def _load(self, q: np.ndarray, qd: np.ndarray) -> float:
+        """N, the law's normal force on the trailing foot (leg 0) as it sees it, unclamped
+        (< 0: it would pull, and applies none)."""
+        k, c, kd = normal_terms(self.scenario.contact)
+        ql, qdl = self._law_state(q, qd)
+        vn = float(self._foot_vn(ql[None], qdl[None], 0)[0])
+        return self._delta(ql, 0) * (k - kd * vn) - c * vn
+
+    def _run(self, q: np.ndarray, qd: np.ndarray, duration: float) -> Any:
+        """The driver's recording of ``duration`` s from (q, qd), sampled every dt."""
+        from bipedbench.scenarios.driver import run
+
+        return run(self.engine, self.scenario, "shared", initial=(q, qd), duration=duration,
+                   stop_on_fall=False, record_dt=self.scenario.dt)
+
+    def _crossing(self, rec: Any, n: int, g: Any, before: bool = False
+                  ) -> tuple[float, np.ndarray, np.ndarray]:
+        """(t s, q, qd) where g(q, qd) changes sign between samples n − 1 and n.
+
+        A stepped engine's samples are joined linearly: its velocities are end-of-step values,
+        which a cubic through them would bend by ~a·dt within the step, and a linear join is
+        continuous and smooth in the start state wherever the crossing falls. A continuous
+        engine's samples are exact: a cubic Hermite, on the samples n − 2 and n − 1 extrapolated
+        when ``before`` (sample n is already past a force jump)."""
+        dt = self.scenario.dt
+        if not self.continuous:
+            g0, g1 = g(rec.q[n - 1], rec.qd[n - 1]), g(rec.q[n], rec.qd[n])
+            w = min(max(g0 / (g0 - g1), 0.0), 1.0) if g0 != g1 else 1.0
+            return (float(rec.t[n - 1] + w * dt), (1 - w) * rec.q[n - 1] + w * rec.q[n],
+                    (1 - w) * rec.qd[n - 1] + w * rec.qd[n])
+        a = n - 2 if before else n - 1
+        seg = (rec.q[a], rec.qd[a], rec.q[a + 1], rec.qd[a + 1], dt)
+        lo, hi = (1.0, 2.0) if before else (0.0, 1.0)
+        f_lo, f_hi = (g(*hermite(*seg, x)) for x in (lo, hi))
+        if f_lo * f_hi > 0:
+            tau = lo if abs(f_lo) < abs(f_hi) else hi
+        else:
+            tau = brentq(lambda x: g(*hermite(*seg, x)), lo, hi, xtol=1e-14)
+        return float(rec.t[a] + tau * dt), *hermite(*seg, tau)
+
+    def _liftoff(self, rec: Any) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """(t s, q, qd) where the trailing foot's normal force returns to zero, or None when it
+        stays loaded."""
+        fn = rec.grf @ self.n
+        off = np.nonzero(fn[1:, 0] <= 0)[0]
+        return None if not len(off) else self._crossing(rec, int(off[0]) + 1, self._load)
+
+    def _touchdown(self, rec: Any) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """(t s, q, qd) where the swing foot (leg 0) reaches the ground (its δ = 0), or None when
+        it does not touch down within the recording."""
+        fn = rec.grf @ self.n
+        free = np.nonzero(fn[:, 0] <= 0)[0]
+        if not len(free):
+            return None
+        on = np.nonzero(fn[free[0]:, 0] > 0)[0]
+        n = int(free[0] + on[0]) if len(on) else 0
+        if n - 2 < free[0]:
+            return None
+        return self._crossing(rec, n, self._gap, before=True)
+
+    def _impact_end(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray
+                    ) -> tuple[float, tuple[float, float]]:
+        """(s, (φ̇ trailing, φ̇ landing) rad/s) when the landing foot's normal velocity has
+        decayed to ``IMPACT_END`` of its value at touchdown (samples from the touchdown on)."""
+        vn = self._foot_vn(q, qd, 1)
+        done = np.nonzero(vn[1:] >= -IMPACT_END * abs(vn[0]))[0]
+        i = int(done[0]) + 1 if len(done) else len(t) - 1
+        return float(t[i]), (float(qd[i, PHI0]), float(qd[i, PHI1]))
+
     def step(self, s: np.ndarray, horizon: float | None = None) -> StepOutcome:
         """One step from section state s, simulating ``horizon`` s (default: the map's), twice
         as long when the next touchdown is not within it."""
-        from scipy.optimize import brentq
-
-        from bipedbench.scenarios.driver import run
-
         s = np.asarray(s, float)
         nan = np.full(7, np.nan)
         q0, qd0 = self.state(s)
         if self._delta(q0, 0) <= 0:
             return StepOutcome(nan, False, "stance foot not in the ground at the section")
-        dt = self.scenario.dt
         wall = time.perf_counter()
         horizon = horizon or self.horizon
-        rec = run(self.engine, self.scenario, "shared", initial=(q0, qd0), duration=horizon,
-                  stop_on_fall=False, record_dt=dt)
+        rec = self._run(q0, qd0, horizon)
         wall = time.perf_counter() - wall
         if rec.status in ("failed", "diverged"):
             return StepOutcome(nan, False, f"{rec.status}: {rec.reason}", wall_s=wall)
-        fn = rec.grf @ self.n  # (n, 2) normal force per foot
-        t = rec.t
-        off = np.nonzero(fn[1:, 0] <= 0)[0]
-        if not len(off):
+        lo, td = self._liftoff(rec), self._touchdown(rec)
+        if lo is None:
             return StepOutcome(nan, False, "the trailing foot never lifted off", wall_s=wall)
-        n_lo = int(off[0]) + 1
-        on = np.nonzero(fn[n_lo:, 0] > 0)[0]
-        if not len(on):
+        if td is None:
             if horizon < MAX_HORIZON:
                 return self.step(s, min(2 * horizon, MAX_HORIZON))
             return StepOutcome(nan, False, "no next touchdown within the horizon", wall_s=wall)
-        n_td = n_lo + int(on[0])
-        bounces = int(np.count_nonzero((fn[1:n_td, 1] > 0) & (fn[:n_td - 1, 1] <= 0)))
-        # end of the impact: the landing foot's normal velocity has decayed to 2 % of its
-        # value at touchdown (the trailing foot lifts off much earlier, within a few dt)
-        vn = self._foot_vn(rec.q[:n_td], rec.qd[:n_td], 1)
-        done = np.nonzero(vn[1:] >= -0.02 * abs(vn[0]))[0]
-        n_imp = int(done[0]) + 1 if len(done) else n_lo
-        qa, qb = rec.q[n_td - 1], rec.q[n_td]
-        va, vb = rec.qd[n_td - 1] * dt, rec.qd[n_td] * dt
-
-        def herm(tau: float) -> tuple[np.ndarray, np.ndarray]:
-            t2, t3 = tau * tau, tau * tau * tau
-            q = ((2 * t3 - 3 * t2 + 1) * qa + (t3 - 2 * t2 + tau) * va
-                 + (-2 * t3 + 3 * t2) * qb + (t3 - t2) * vb)
-            qd = ((6 * t2 - 6 * tau) * qa + (3 * t2 - 4 * tau + 1) * va
-                  + (-6 * t2 + 6 * tau) * qb + (3 * t2 - 2 * tau) * vb) / dt
-            return q, qd
-
-        da, db = self._delta(qa, 0), self._delta(qb, 0)
-        if da > 0:  # touched down exactly on a sample
-            tau = 0.0
-        else:
-            tau = brentq(lambda x: self._delta(herm(x)[0], 0), 0.0, 1.0, xtol=1e-14) \
-                if db > 0 else 1.0
-        q1, qd1 = herm(tau)
+        t_td, q1, qd1 = td
+        t_imp, post = self._impact_end(rec.t, rec.q, rec.qd)
+        fn1 = rec.grf[:, 1] @ self.n
+        bounces = int(np.count_nonzero((fn1[1:] > 0) & (fn1[:-1] <= 0)))
         s1 = _swap(self.section(q1, qd1))
-        period = float(t[n_td - 1] + tau * dt)
         adv = float((q1[:2] - q0[:2]) @ self.t)
         theta = 0.5 * float(q1[PHI0] - q1[PHI1])
         ok = bool(np.all(np.isfinite(s1))) and adv > 0.05 and abs(theta) < 1.2
-        return StepOutcome(s1, ok, "" if ok else "no forward step", period, theta, adv,
-                           float(t[n_imp]),
-                           (float(rec.qd[n_imp, PHI0]), float(rec.qd[n_imp, PHI1])), wall,
-                           float(t[n_lo]), bounces)
+        return StepOutcome(s1, ok, "" if ok else "no forward step", t_td, theta, adv, t_imp,
+                           post, wall, lo[0], bounces)
+
+
+def hermite(qa: np.ndarray, va: np.ndarray, qb: np.ndarray, vb: np.ndarray, dt: float,
+            tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """The cubic Hermite interpolant of samples (qa, va) and (qb, vb) dt s apart at the
+    fraction tau of the interval (beyond [0, 1]: its extrapolation): (q, qd)."""
+    va, vb = va * dt, vb * dt
+    t2, t3 = tau * tau, tau * tau * tau
+    q = ((2 * t3 - 3 * t2 + 1) * qa + (t3 - 2 * t2 + tau) * va
+         + (-2 * t3 + 3 * t2) * qb + (t3 - t2) * vb)
+    qd = ((6 * t2 - 6 * tau) * qa + (3 * t2 - 4 * tau + 1) * va
+          + (-6 * t2 + 6 * tau) * qb + (3 * t2 - 2 * tau) * vb) / dt
+    return q, qd
 
 
 def seed_section(cycle: RigidCycle, scenario: Scenario) -> np.ndarray:
@@ -542,10 +648,16 @@ def expand_section(u: np.ndarray, scenario: Scenario) -> np.ndarray:
     return np.array([h, phi_st, u[1], u[2], u[3], u[4], u[5]])
 
 
-#: finite-difference half-steps of (δ_stance (fraction of itself), angle rad, velocity m/s
-#: or rad/s) per engine kind: the stepped engines' map is rough at the ~1e-3 level (the
-#: explicit friction chatters during the heel strike), the reference's is smooth
-FD_STEPS = {"reference": (0.1, 1e-5, 1e-5), "stepped": (0.25, 3e-3, 1e-2)}
+#: finite-difference half-steps of (δ_stance (fraction of itself), angles rad, velocities m/s
+#: or rad/s): the step map is smooth well below them in every engine, and the reference's
+#: solver tolerance (~1e-9 at k = 1e7) well below them times the Jacobian's entries
+FD_STEPS = (1e-2, 1e-6, 1e-6)
+#: a chord iteration that shrinks the residual by less than this factor refreshes the Jacobian
+CHORD_RATE = 0.3
+#: residual below which the settling iterations hand over to Newton (its Jacobian, and so the
+#: multipliers, taken that close to the cycle)
+SETTLED = 1e-3
+CONVERGED = 1e-8  #: largest |P(s) − s| component (m, rad, m/s, rad/s) of a converged cycle
 
 
 def _fd_steps(u: np.ndarray, fd: tuple[float, float, float]) -> np.ndarray:
@@ -553,18 +665,25 @@ def _fd_steps(u: np.ndarray, fd: tuple[float, float, float]) -> np.ndarray:
     return np.array([fd[0] * u[0], fd[1], fd[2], fd[2], fd[2], fd[2]])
 
 
-def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: float = 1e-9,
-                      settle: int = 6, newton: int = 3, horizon: float = HORIZON,
-                      fd: tuple[float, float, float] | None = None, multipliers: bool = True,
+def _jacobian(P: Any, u: np.ndarray, pu: np.ndarray, fd: tuple[float, float, float]
+              ) -> np.ndarray:
+    """∂P/∂u (6, 6) by forward differences from pu = P(u) (6 evaluations of P)."""
+    hs = _fd_steps(u, fd)
+    return np.column_stack([(P(u + e) - pu) / h for e, h in zip(np.diag(hs), hs, strict=True)])
+
+
+def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: float = 1e-10,
+                      settle: int = 8, newton: int = 8, horizon: float = HORIZON,
+                      fd: tuple[float, float, float] = FD_STEPS, multipliers: bool = True,
                       verbose: bool = False) -> EngineCycle:
-    """The periodic gait in ``engine``: ``settle`` iterations of the (stable) step map, then
-    up to ``newton`` Newton steps on the 6 reduced section coordinates with a central-difference
-    Jacobian (12 evaluations), kept while they lower the residual. The Floquet multipliers are
-    the eigenvalues of that Jacobian at the best point (6; the seventh, across the section, is
-    0), when ``multipliers``; the last Newton step's is reused when that is the best point."""
+    """The periodic gait in ``engine``: up to ``settle`` iterations of the (stable) step map
+    (until the residual is below ``SETTLED``), then up to ``newton`` chord-Newton steps on
+    the 6 reduced section coordinates: one forward-difference Jacobian (6 evaluations),
+    refreshed only when an iteration shrinks the residual by less than ``CHORD_RATE``. The
+    Floquet multipliers are the eigenvalues of the last Jacobian (6; the seventh, across the
+    section, is 0), when ``multipliers``; ``newton = 0`` iterates the map only."""
     wall0 = time.perf_counter()
     mp = EngineCompassMap(engine, scenario, horizon)
-    fd = fd or FD_STEPS["reference" if engine == "reference" else "stepped"]
     evals = 0
     history: list[float] = []
 
@@ -573,23 +692,14 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
         evals += 1
         out = mp.step(expand_section(u, scenario))
         if not out.ok:
-            raise RuntimeError(f"finite difference failed: {out.reason}")
+            raise RuntimeError(f"step map failed: {out.reason}")
         return reduce_section(out.s_next, scenario)
-
-    last: list[tuple[np.ndarray, np.ndarray]] = []  #: (u, ∂P/∂u at u) of the last Newton step
-
-    def jac(u: np.ndarray) -> np.ndarray:
-        """∂P/∂u by central differences (or the last one, when at the same u)."""
-        if last and np.array_equal(last[0][0], u):
-            return last[0][1]
-        hs = _fd_steps(u, fd)
-        J = np.column_stack([(P(u + e) - P(u - e)) / (2 * h) for e, h in zip(np.diag(hs), hs, strict=True)])
-        last[:] = [(u.copy(), J)]
-        return J
 
     u = reduce_section(np.asarray(s0, float), scenario)
     reason, it = "", 0
-    best: tuple[float, np.ndarray, StepOutcome | None] = (math.inf, u, None)
+    J: np.ndarray | None = None
+    J_at: np.ndarray | None = None  #: where J was computed
+    best: tuple[float, np.ndarray, StepOutcome | None, np.ndarray] = (math.inf, u, None, u)
     try:
         for it in range(1, settle + newton + 1):
             evals += 1
@@ -599,28 +709,32 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
                 break
             un = reduce_section(out.s_next, scenario)
             err = float(np.max(np.abs(un - u)))
-            history.append(err)
             if verbose:
                 print(f"  [{engine} k={scenario.contact.k:.0e}] it {it} |R|={err:.3e} "
-                      f"T={out.period:.6f} theta={out.theta:.6f}", flush=True)
+                      f"T={out.period:.9f} theta={out.theta:.9f}", flush=True)
+            stalled = J is None or err > CHORD_RATE * history[-1]
+            history.append(err)
             if err < best[0]:
-                best = (err, u, out)
-            elif it > settle:
-                break  # Newton stopped helping: the map's roughness is reached
+                best = (err, u, out, un)
             if err < tol or it == settle + newton:
-                break  # converged, or no evaluation left for the next iterate
-            if it < settle:
+                break
+            if it <= settle and err > SETTLED:
                 u = un
                 continue
-            u = u - np.linalg.solve(jac(u) - np.eye(6), un - u)
+            if stalled:
+                _, u, _, un = best
+                if J_at is not None and np.array_equal(J_at, u):
+                    break  # a fresh Jacobian at the best point did not help: the map's floor
+                J, J_at = _jacobian(P, u, un, fd), u.copy()
+            u = u - np.linalg.solve(J - np.eye(6), un - u)
     except (RuntimeError, np.linalg.LinAlgError) as e:
         reason = str(e)
-    err, u, out = best
+    err, u, out, un_best = best
     mult: list[tuple[float, float]] = []
     maxm = math.nan
     if out is not None and multipliers:
         try:
-            ev = np.linalg.eigvals(jac(u))
+            ev = np.linalg.eigvals(J if J is not None else _jacobian(P, u, un_best, fd))
             ev = ev[np.argsort(-np.abs(ev))]
             mult = [(float(v.real), float(v.imag)) for v in ev]
             maxm = float(np.max(np.abs(ev)))
@@ -630,8 +744,8 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
     ok = out is not None
     nan = math.nan
     return EngineCycle(
-        engine=engine, k=scenario.contact.k, converged=bool(ok and err < 5e-3), residual=err,
-        s=[float(v) for v in s], period=out.period if ok else nan,
+        engine=engine, k=scenario.contact.k, converged=bool(ok and err < CONVERGED),
+        residual=err, s=[float(v) for v in s], period=out.period if ok else nan,
         theta=out.theta if ok else nan, post_rates=out.post_rates if ok else (nan, nan),
         pre_rates=(float(s[5]), float(s[6])),
         impact_duration=out.impact_duration if ok else nan,
@@ -646,7 +760,11 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
 ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
 #: N/m, the stiffness sweep (damping scaled with √k so the damping ratio stays the scenario's)
 SWEEP_K = (1e5, 3e5, 1e6, 3e6, 1e7)
-TOLERANCE = 0.01  #: relative, the issue's check on step period and impact angle
+TOLERANCE = 0.005  #: relative, on step period and impact angle against the published cycle
+POST_TOLERANCE = 0.02  #: relative, on the post-impact leg rates against the spec's rigid model
+#: N/m, the stiffest contact at which dt = 1e-4 holds the engine's shared law on this gait
+#: (measured: beyond it the periodic gait is lost); the sweep stops there
+DT_HOLDS = {"drake": 3e6, "pymunk": 3e6}
 
 
 def scenario_at(k: float, base: Scenario | None = None) -> Scenario:
@@ -656,17 +774,19 @@ def scenario_at(k: float, base: Scenario | None = None) -> Scenario:
     return base.with_overrides({"contact.k": k, "contact.c": c})
 
 
-#: settling iterations of the step map from the rigid model's seed, then Newton steps, per kind
-ITERATIONS = {"cycle": (6, 3), "sweep": (8, 0)}
+#: settling iterations of the step map from the rigid model's seed, then chord-Newton steps
+ITERATIONS = (8, 8)
 #: relative cost of one step-map evaluation per engine (measured, 1 = MuJoCo): longest first
-COST = {"reference": 6.0, "drake": 6.0, "pymunk": 3.5, "pybullet": 1.7}
+COST = {"reference": 0.7, "drake": 6.0, "pymunk": 3.5, "pybullet": 1.7, "dart": 1.3}
+#: the step map's definition (section, event location), part of every cached piece's key
+MAP_VERSION = 2
 CACHE_DIR = "compass"  #: under the --out folder: one JSON per piece, named by its key
 
 
 @dataclass(frozen=True)
 class Piece:
-    """One independent piece of the validation: one engine at one stiffness k (N/m), of kind
-    "cycle" (Newton shooting and multipliers) or "sweep" (settling iterations only)."""
+    """One independent piece of the validation: one engine's periodic gait and multipliers at
+    one stiffness k (N/m), of kind "cycle" (the scenario's k) or "sweep" (another one)."""
 
     engine: str
     k: float
@@ -676,7 +796,7 @@ class Piece:
         """The hash of everything the piece's result depends on (``version``: the engine's)."""
         import bipedbench
 
-        solver = {"iterations": ITERATIONS[self.kind], "horizon": HORIZON, "fd": FD_STEPS}
+        solver = {"iterations": ITERATIONS, "horizon": HORIZON, "fd": FD_STEPS, "map": MAP_VERSION}
         return spec_hash(scenario_at(self.k), self.engine, version, self.kind, solver,
                          bipedbench.__version__)
 
@@ -688,10 +808,9 @@ def _task(piece: Piece) -> dict[str, Any]:
     """One piece, in a worker process: its result row (an engine fault is a row too)."""
     scen = scenario_at(piece.k)
     s0 = seed_section(RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle(), scen)
-    settle, newton = ITERATIONS[piece.kind]
+    settle, newton = ITERATIONS
     try:
-        cyc = find_engine_cycle(piece.engine, scen, s0, settle=settle, newton=newton,
-                                multipliers=piece.kind == "cycle")
+        cyc = find_engine_cycle(piece.engine, scen, s0, settle=settle, newton=newton)
         row = asdict(cyc)
         row["status"] = "ok" if cyc.converged else "not converged"
     except Exception as err:  # noqa: BLE001 - an engine fault is a result
@@ -753,19 +872,38 @@ def run_pieces(pieces: list[Piece], out_dir: Path, versions: dict[str, str], bar
     return [r for r in rows if r is not None]
 
 
-def _judge(row: dict[str, Any], published: RigidCycle) -> dict[str, Any]:
+def multiplier_gap(row: dict[str, Any], rigid: RigidCycle) -> float | None:
+    """The largest distance between the rigid model's Floquet multipliers and an engine's
+    largest ones (each list ordered by modulus, then imaginary part), or None without them."""
+    ms = [complex(*m) for m in row.get("multipliers") or []]
+    if len(ms) < len(rigid.multipliers):
+        return None
+
+    def order(vs):
+        return sorted(vs, key=lambda v: (-round(abs(v), 9), v.imag))
+
+    ours = order(order(ms)[:len(rigid.multipliers)])
+    return float(max(abs(a - b) for a, b in zip(ours, order(rigid.multipliers), strict=True)))
+
+
+def _judge(row: dict[str, Any], published: RigidCycle, rigid: RigidCycle) -> dict[str, Any]:
+    """``row`` with its differences from the published cycle (period, θ: relative), from the
+    spec's rigid model (post-impact rates: relative; multipliers: absolute) and ``pass``."""
     for key, ref in (("period", published.period), ("theta", published.theta)):
         v = row.get(key)
         row[f"{key}_rel"] = (v / ref - 1) if isinstance(v, float) and math.isfinite(v) else None
-    rels = [row.get("period_rel"), row.get("theta_rel")]
-    row["pass"] = bool(row.get("converged")) and all(r is not None and abs(r) <= TOLERANCE
-                                                     for r in rels)
+    post = row.get("post_rates") or (math.nan, math.nan)
+    rels = [v / r - 1 for v, r in zip(post, rigid.post[2:], strict=True)]
+    row["post_rates_rel"] = [x if math.isfinite(x) else None for x in rels]
+    row["multiplier_gap"] = multiplier_gap(row, rigid)
+    within = [row.get("period_rel"), row.get("theta_rel")]
+    row["pass"] = (bool(row.get("converged"))
+                   and all(r is not None and abs(r) <= TOLERANCE for r in within)
+                   and all(r is not None and abs(r) <= POST_TOLERANCE for r in row["post_rates_rel"]))
     return row
 
 
 def available_engines(engines=ENGINES) -> list[str]:
-    from bipedbench.engines.registry import get_engine
-
     out = []
     for name in engines:
         try:
@@ -784,11 +922,9 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
     ``out_dir/compass.json``; returns the rows. Every piece is cached under
     ``out_dir/compass/`` by its key; ``force`` recomputes them.
 
-    Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k, multipliers) or
-    "sweep"; period/theta relative to the published model's cycle and the 1 % check."""
+    Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k) or "sweep" (up to
+    the engine's ``DT_HOLDS``), judged by :func:`_judge`."""
     from tqdm.auto import tqdm
-
-    from bipedbench.engines.registry import get_engine
 
     engines = list(engines)
     usable = available_engines(engines)
@@ -801,17 +937,19 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
     ks = [k for k in sweep_k if k != k0]
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
-    with tqdm(total=len(usable) + len(swept) * len(ks), desc="validate compass", unit="piece",
+    pieces = [Piece(e, k0, "cycle") for e in usable]
+    pieces += [Piece(e, k, "sweep") for e in swept for k in ks if k <= DT_HOLDS.get(e, math.inf)]
+    with tqdm(total=len(pieces), desc="validate compass", unit="piece",
               disable=not progress) as bar:
-        pieces = [Piece(e, k0, "cycle") for e in usable]
-        pieces += [Piece(e, k, "sweep") for e in swept for k in ks]
         rows = run_pieces(pieces, out_dir, versions, bar, workers, force)
-    rows = [_judge(r, published) for r in rows]
+    rows = [_judge(r, published, rigid_spec) for r in rows]
     rows += [{"engine": e, "k": k0, "kind": "cycle", "status": "unavailable",
               "converged": False, "pass": False} for e in engines if e not in usable]
+    doubling_deg, doubling = period_doubling_slope()
     out = {
         "scenario": SCENARIO, "published": PUBLISHED, "published_cycle": published.as_dict(),
         "rigid_spec_cycle": rigid_spec.as_dict(),
+        "period_doubling": {"slope_deg": doubling_deg, "cycle": doubling.as_dict()},
         "contact": asdict(base.contact), "dt": base.dt, "tolerance": TOLERANCE,
         "rows": rows, "wall_s": time.perf_counter() - t0,
     }
@@ -820,33 +958,39 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
     return rows
 
 
-#: steps of an engine's map from its cycle before a stored gait's start, and of them the last
-#: ones whose mean period is the gait's clock (the per-step jitter is ~5e-4 s: a 60 s run drifts
-#: ~1e-4 s per step in phase with 4)
-GAIT_SETTLE, GAIT_AVERAGE = 32, 24
+#: steps of a continuous run from an engine's cycle before a stored gait's start, and the steps
+#: after it whose mean period is the gait's clock: a run's touchdowns fall between the engine's
+#: time steps, so its period is its own (~dt/2 longer than the step map's, measured)
+GAIT_SETTLE, GAIT_AVERAGE = 4, 24
 GAIT_COMMAND = "bipedbench validate compass --out reports && python -m bipedbench.validation.compass reports"
 
 
-def walk_start(engine: str, scen: Scenario, s: np.ndarray, steps: int = GAIT_SETTLE,
-               average: int = GAIT_AVERAGE) -> tuple[float, np.ndarray, np.ndarray]:
-    """Where a run on an engine's cycle starts: ``steps`` steps of its step map from the cycle's
-    section state s, then half a step. Returns the step period (s, the mean over the last
-    ``average`` steps) and the full (q, qd) at mid-swing, a point of the engine's time grid."""
+def touchdown_times(rec: Any, normal: np.ndarray) -> list[tuple[float, int]]:
+    """(t s, foot) of every sample where a foot's normal force becomes positive, in order."""
+    fn = rec.grf @ normal
+    return sorted((float(rec.t[i]), leg) for leg in (0, 1)
+                  for i in np.nonzero((fn[1:, leg] > 0) & (fn[:-1, leg] <= 0))[0] + 1)
+
+
+def walk_start(engine: str, scen: Scenario, s: np.ndarray, period: float,
+               steps: int = GAIT_SETTLE, average: int = GAIT_AVERAGE
+               ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Where a run on an engine's cycle starts: a continuous run from the cycle's section state
+    s (``period`` s per step), ``steps`` steps in, at mid-swing after a touchdown of leg 1 (a
+    point of the engine's time grid). Returns the run's mean step period over the ``average``
+    steps after it (s) and that (q, qd)."""
     from bipedbench.scenarios.driver import run
 
     mp = EngineCompassMap(engine, scen)
-    periods = []
-    for _ in range(steps):
-        out = mp.step(s)
-        if not out.ok:
-            raise RuntimeError(f"{engine} left its compass-gait cycle: {out.reason}")
-        periods.append(out.period)
-        s = out.s_next
-    period = float(np.mean(periods[-average:]))
-    half = round(0.5 * period / scen.dt) * scen.dt
-    rec = run(engine, scen, "shared", initial=mp.state(s), duration=half, stop_on_fall=False,
-              record_dt=scen.dt)
-    return period, rec.q[-1], rec.qd[-1]
+    rec = run(engine, scen, "shared", initial=mp.state(s),
+              duration=(steps + average + 3) * period, stop_on_fall=False, record_dt=scen.dt)
+    tds = touchdown_times(rec, mp.n)
+    start = steps + 1 - steps % 2  # leg 1's touchdowns are the odd ones (t = 0's is not listed)
+    if len(tds) <= start + average:
+        raise RuntimeError(f"{engine} left its compass-gait cycle: {rec.status} {rec.reason}")
+    mean = (tds[start + average][0] - tds[start][0]) / average
+    i = int(np.searchsorted(rec.t, tds[start][0] + 0.5 * mean))
+    return mean, rec.q[i], rec.qd[i]
 
 
 def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None,
@@ -857,7 +1001,7 @@ def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None,
     that starts at mid-swing on the cycle (:func:`walk_start` with ``steps``);
     ``touchdown_section`` is the cycle's section state of :class:`EngineCompassMap`."""
     scen = scen or scenario_at(row["k"])
-    period, q0, qd0 = walk_start(row["engine"], scen, np.array(row["s"]), *steps)
+    period, q0, qd0 = walk_start(row["engine"], scen, np.array(row["s"]), row["period"], *steps)
     nx, nz = scen.ground.normal
     mult = [complex(*m) for m in row.get("multipliers") or []]
     orbit = {
@@ -925,21 +1069,22 @@ def compass_report_section(results: list[dict[str, Any]] | str | Path | None = N
     pub = RigidCompass.published(base.ground.slope).limit_cycle()
     spec_rigid = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
     header = ["engine", "k (N/m)", "step period (s)", "Δ period", "θ at impact (rad)", "Δ θ",
-              "φ̇ trailing / landing after impact (rad/s)", "impact (ms)",
-              "Floquet multipliers (largest)", "max |λ|", "orbit residual", "result"]
+              "φ̇ trailing / landing after impact (rad/s)", "Δ φ̇ (rigid)", "impact (ms)",
+              "Floquet multipliers (largest)", "max |λ|", "Δ λ (rigid)", "orbit residual",
+              "result"]
 
     def rigid_row(name: str, c: RigidCycle, what: str) -> list[str]:
         return [name, "rigid", _fmt(c.period), _pct(c.period / pub.period - 1), _fmt(c.theta),
-                _pct(c.theta / pub.theta - 1), f"{c.post[2]:.3f} / {c.post[3]:.3f}", "0",
+                _pct(c.theta / pub.theta - 1), f"{c.post[2]:.3f} / {c.post[3]:.3f}", "—", "0",
                 ", ".join(f"{m:.3f}".strip("()") for m in c.multipliers),
-                _fmt(c.max_multiplier, ".3f"), _fmt(c.residual, ".1e"), what]
+                _fmt(c.max_multiplier, ".3f"), "—", _fmt(c.residual, ".1e"), what]
 
     def result(r: dict[str, Any]) -> str:
         if r.get("status") in ("unavailable", "failed"):
             return str(r["status"]) + (f": {r['reason']}" if r.get("reason") else "")
         if not r.get("converged"):
-            return "no periodic gait (residual ≥ 5e-3)"
-        return "within 1 %" if r.get("pass") else "period or θ off by more than 1 %"
+            return f"no periodic gait (residual > {CONVERGED:g})"
+        return "within the tolerances" if r.get("pass") else "off by more than a tolerance"
 
     rows = [rigid_row("published model (Goswami et al. 1998)", pub, "the yardstick"),
             rigid_row("rigid, exactly this spec", spec_rigid, "rigid model, no engine")]
@@ -947,23 +1092,30 @@ def compass_report_section(results: list[dict[str, Any]] | str | Path | None = N
               for r in results if r.get("kind") in ("cycle", "sweep")}
     for _, r in sorted(unique.items(), key=lambda item: item[0]):
         post = r.get("post_rates") or (math.nan, math.nan)
+        post_rel = r.get("post_rates_rel") or (None, None)
         rows.append([
             r.get("engine", "?") + ("" if r.get("kind") == "cycle" else " (sweep)"),
             _fmt(r.get("k"), ".0e"), _fmt(r.get("period")), _pct(r.get("period_rel")),
             _fmt(r.get("theta")), _pct(r.get("theta_rel")),
             f"{_fmt(post[0], '.3f')} / {_fmt(post[1], '.3f')}",
+            f"{_pct(post_rel[0])} / {_pct(post_rel[1])}",
             _fmt(1e3 * r["impact_duration"], ".1f") if r.get("impact_duration") else "—",
-            _mults(r), _fmt(r.get("max_multiplier"), ".3f"), _fmt(r.get("residual"), ".1e"), result(r),
+            _mults(r), _fmt(r.get("max_multiplier"), ".3f"), _fmt(r.get("multiplier_gap"), ".3f"),
+            _fmt(r.get("residual"), ".1e"), result(r),
         ])
     note = (f"Passive compass gait, {SLOPE_DEG:g}° downhill, m_H = 10 kg, m = 5 kg, a = b = 0.5 m. "
             f"Published values: {PUBLISHED['values_note']}. Source: {PUBLISHED['source']}. "
             "Engines: shared contact law (stiff, restitution ≈ 0, a foot may touch down only "
             "ahead of the other: the scuffing treatment), dt = 1e-4 s; periodic gait by "
             "shooting on the touchdown section; θ = half inter-leg angle at touchdown; rates "
-            "after impact taken when the landing foot has stopped; Δ relative to the published "
-            "model; result: within 1 % when |Δ period| and |Δ θ| ≤ 1 % on an orbit of residual "
-            "< 5e-3 (the largest component of the section state's return error). Sweep rows: the "
-            "same gait at other stiffnesses (damping ∝ √k), fixed-point iteration only (no multipliers).")
+            "after impact taken when the landing foot has stopped; Δ period and Δ θ relative to "
+            "the published model, Δ φ̇ relative and Δ λ (the largest distance between the three "
+            "largest multipliers) absolute against the rigid model of exactly this spec; "
+            f"result: within the tolerances when |Δ period|, |Δ θ| ≤ {100 * TOLERANCE:g} % and "
+            f"|Δ φ̇| ≤ {100 * POST_TOLERANCE:g} % on an orbit of residual ≤ {CONVERGED:g} (the "
+            "largest component of the section state's return error). Sweep rows: the same gait "
+            "at other stiffnesses (damping ∝ √k), up to the stiffest one at which dt = 1e-4 "
+            "holds the engine.")
     return {"id": "compass-gait", "title": "Validation: the passive compass gait (published)",
             "note": note, "header": header, "rows": rows}
 
