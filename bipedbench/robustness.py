@@ -57,6 +57,7 @@ import pandas as pd
 
 import bipedbench
 from bipedbench.cache import read_json, transient
+from bipedbench.config import to_dict
 from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.errors import SpecError
@@ -178,10 +179,15 @@ def duration_for(scen: Scenario, steps: int) -> float:
     return (steps + SETTLE_STEPS) * scen.gait.T_step
 
 
+#: Scenario fields a run does not depend on (messages), left out of its cache key
+NOT_IN_KEY = ("gait_warning",)
+
+
 def run_key(r: Run, steps: int) -> str:
     """The cache key of a run: what it depends on, hashed like compare's trials."""
     c = r.combo
-    return spec_hash(c.scenario, c.engine, c.version, c.contact, bipedbench.__version__, r.kind,
+    scen = {k: v for k, v in to_dict(c.scenario).items() if k not in NOT_IN_KEY}
+    return spec_hash(scen, c.engine, c.version, c.contact, bipedbench.__version__, r.kind,
                      r.push, r.dxd, r.dphi1d, steps, SETTLE_STEPS)
 
 
