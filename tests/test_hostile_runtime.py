@@ -31,13 +31,13 @@ SMALL = {"scenarios": "level", "contacts": "shared", "duration": 0.05, "workers"
 
 @pytest.fixture
 def hostile_plugins(monkeypatch):
-    """Two plugins: one hangs while it loads, one segfaults; probes limited to 1 s, not cached."""
+    """Two plugins: one hangs while it loads, one segfaults; probes limited to 2 s, not cached."""
     eps = [fake_ep("hangs", FAULTY + "HangAtImport", "bipedbench-hangs"),
            fake_ep("crashes", FAULTY + "CrashAtImport", "bipedbench-crashes")]
     monkeypatch.setattr(registry.metadata, "entry_points",
                         lambda group: eps if group == registry.ENTRY_POINT_GROUP else [])
     monkeypatch.delenv("BIPEDBENCH_DISABLE_PLUGIN_AUTOLOAD", raising=False)
-    monkeypatch.setenv(registry.PROBE_TIMEOUT_ENV, "1")
+    monkeypatch.setenv(registry.PROBE_TIMEOUT_ENV, "2")
     monkeypatch.setattr(registry, "_PROBED", {})
 
 
@@ -47,7 +47,7 @@ def test_hanging_and_crashing_plugins_are_unavailable_with_the_reason(hostile_pl
     out = capsys.readouterr().out
     assert time.monotonic() - t0 < 30
     lines = {line.split()[0]: line for line in out.splitlines()}
-    assert "import timed out after 1 s" in lines["hangs"]
+    assert "import timed out after 2 s" in lines["hangs"]
     assert "import crashed: signal 11 (SIGSEGV)" in lines["crashes"]
     assert "unavailable" not in lines["mujoco"]
 

@@ -36,7 +36,6 @@ from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 import bipedbench
 from bipedbench.contact import ARMED, DISARMED, IN_CONTACT, normal_terms
@@ -328,6 +327,8 @@ class ReferenceEngine:
         params = self._kernel_params(slides)
         if params is not None:
             return self._integrate_compiled(slides, params, t_samples)
+        from scipy.integrate import solve_ivp  # here: importing scipy.integrate takes ~1 s
+
         n = len(t_samples)
         ys = np.empty((n, 8))
         modes_at = np.empty((n, 2), dtype=bool)
