@@ -81,12 +81,19 @@ def colorscale(steps: int) -> list[list[Any]]:
     return scale
 
 
+def _order(engine: str, scenario: str, contact: str) -> tuple:
+    """Display order: by scenario, shared before native, the reference first, then by name."""
+    return scenario, contact != "shared", engine != "reference", engine
+
+
 def heat_maps(runs: pd.DataFrame, steps: int) -> list[dict[str, Any]]:
     """Every combination's basin as a plotly heat map (x: Δẋ m/s, y: Δφ̇1 rad/s), codes of
     :func:`cell_code`, one colour scale."""
     basin = runs[runs.kind == "basin"]
     maps = []
-    for (s, c, e), g in basin.groupby(["scenario", "contact", "engine"], sort=True):
+    groups = sorted(basin.groupby(["scenario", "contact", "engine"]),
+                    key=lambda kv: _order(kv[0][2], kv[0][0], kv[0][1]))
+    for (s, c, e), g in groups:
         xs = sorted(g.dxd_mps.round(CELL_DECIMALS).unique())
         ys = sorted(g.dphi1d_radps.round(CELL_DECIMALS).unique())
         z = np.full((len(ys), len(xs)), np.nan)
@@ -187,7 +194,9 @@ def section(out: Path) -> dict[str, Any] | None:
     steps = int(summary["steps"].max()) if len(summary) else 10
     table = summary
     rows = []
-    for r in table.to_dict("records"):
+    records = sorted(table.to_dict("records"),
+                     key=lambda r: _order(r["engine"], r["scenario"], r["contact"]))
+    for r in records:
         rows.append({
             "engine": r["engine"], "scenario": r["scenario"], "contact": r["contact"],
             "settings": r["contact_settings"], "control": r["control"],
