@@ -130,7 +130,9 @@ def test_blended_inputs_and_later_calls_match_the_readable_solver():
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["level closed loop", "level open loop", "slope",
                                   "level hunt-crossley", "level ahead"])
-def test_ten_seconds_match_the_readable_solver(case):
+def test_long_runs_match_the_readable_solver(case):
+    """10 s of the level gait open and closed loop (an unstable orbit amplifies any difference
+    ~6× per step open loop); 3 s of the other variants, which the default suite also covers."""
     scen = {
         "level closed loop": lambda: _tuned("level"),
         "level open loop": lambda: _tuned("level", closed_loop=False),
@@ -140,7 +142,7 @@ def test_ten_seconds_match_the_readable_solver(case):
         "level ahead": lambda: _tuned("level", closed_loop=False,
                                       **{"contact.touchdown": "ahead"}),
     }[case]()
-    _assert_same_run(scen, 10.0)
+    _assert_same_run(scen, 10.0 if case in ("level closed loop", "level open loop") else 3.0)
 
 
 def test_a_non_finite_start_raises_as_the_readable_solver_does():
