@@ -260,12 +260,18 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _default_sigint() -> None:
+    """In the child: Ctrl-C as at a terminal, even when the tests run where SIGINT is ignored
+    (a shell's background job inherits SIG_IGN, and Python then never raises KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _compare_with_a_hung_worker(out: Path) -> tuple[subprocess.Popen, int]:
     cmd = [sys.executable, "-m", "bipedbench.cli", "compare", "--engines", FAULTY + "HangEngine",
            "--scenarios", "level", "--contact", "shared", "--duration", "0.05", "--workers", "1",
            "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=_default_sigint)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not _children(proc.pid):
         time.sleep(0.1)
