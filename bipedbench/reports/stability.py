@@ -211,10 +211,9 @@ def section(out: Path) -> dict[str, Any] | None:
             "open_loop": _num(r.get("open_loop_max")), "closed_loop": _num(r.get("closed_loop_max")),
             "ok": _agrees(r) if r["contact"] == "shared" and r["engine"] != "reference" else None,
         })
-    legend = [{"label": f"recovered in {k} steps", "code": k} for k in (0, steps)]
     return {"rows": rows, "verdicts": verdicts(table), "steps": steps,
             "maps": heat_maps(runs, steps), "colorscale": colorscale(steps),
-            "zmax": steps + len(LATE_OUTCOMES), "legend": legend,
+            "zmax": steps + len(LATE_OUTCOMES),
             "late": [{"outcome": o, "color": COLORS[o]} for o in LATE_OUTCOMES]}
 
 
