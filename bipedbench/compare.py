@@ -327,12 +327,14 @@ def compare(
     except (OSError, ValueError, KeyError) as err:
         stability = None
         broken[out / "stability.parquet"] = f"{type(err).__name__}: {err}"
+    from bipedbench.tuning.family import stored_family
+
     sections = [*same_gait, _orbits_section(rows), det_section, *_compass_section(out),
                 *(_broken_section(p, f"Sweep {p.stem}" if p.parent.name == "sweeps" else "Stability", why)
                   for p, why in broken.items())]
     with _writing(out / "index.html", "; the results tables are written"):
         report = write_report(out, rows, payloads, settings, extra_sections=sections,
-                              sweeps=sweeps, stability=stability)
+                              sweeps=sweeps, stability=stability, family=stored_family())
     cols = [c for c in SUMMARY_COLUMNS if c in wide]
     with pd.option_context("display.width", 220, "display.max_columns", 30):
         print(wide[cols].to_string(index=False, float_format=lambda v: f"{v:.4g}"))

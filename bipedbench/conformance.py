@@ -13,9 +13,10 @@ import functools
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+from tqdm import tqdm
 
 from bipedbench.engines.base import Capability, SimSetup, mode_capability
 from bipedbench.engines.registry import get_engine
@@ -72,13 +73,15 @@ class HoldProgram:
         return z, z
 
 
-#: how a fixed-step engine applies the shared law's friction in this run of the suite
-FRICTION: contextvars.ContextVar[str] = contextvars.ContextVar("friction", default="explicit")
+#: the shared law of this run of the suite: the default, or another normal law (Hunt–Crossley
+#: and its d) and friction evaluation (``check-engine --law``, ``--friction``)
+SUITE_CONTACT: contextvars.ContextVar[ContactParams] = contextvars.ContextVar(
+    "suite_contact", default=ContactParams())  # noqa: B039 - a frozen dataclass
 
 
 def _contact() -> ContactParams:
-    """The suite's contact law: the default, with the friction evaluation of :data:`FRICTION`."""
-    return ContactParams(friction=FRICTION.get())
+    """The suite's contact law (:data:`SUITE_CONTACT`)."""
+    return SUITE_CONTACT.get()
 
 
 def _level_scenario() -> Scenario:
@@ -218,12 +221,16 @@ def check_tracking(cls: type, mode: str) -> list[CheckResult]:
     return [_result("prescribed_tracking", mode, worst, "; ".join(details))]
 
 
-@functools.lru_cache(maxsize=4)
 def reference_walk(dt: float, duration: float, rtol: float = 1e-10):
-    """The reference solution of the level gait at the sample times of ``dt``."""
+    """The reference solution of the level gait under the suite's law at the sample times of ``dt``."""
+    return _reference_walk(dt, duration, rtol, _contact())
+
+
+@functools.lru_cache(maxsize=4)
+def _reference_walk(dt: float, duration: float, rtol: float, contact: ContactParams):
     from bipedbench.engines.reference import ReferenceEngine
 
-    scen = _level_scenario()
+    scen = replace(_level_scenario(), contact=contact)
 
     class Tight(ReferenceEngine):
         def __init__(self, setup):
@@ -364,16 +371,30 @@ def summary_line(results: list[CheckResult]) -> str:
 
 
 def check_engine(name: str, contacts: str = "shared,native", as_json: bool = False,
-                 friction: str = "explicit") -> int:
+                 friction: str = "explicit", law: str = "kelvin-voigt",
+                 d: float | None = None) -> int:
     """CLI entry: print each check's row as it ends, then the counts; exit status 0 only if
-    every supported check passed. ``friction``: the shared law's friction evaluation."""
+    every supported check passed. ``friction``, ``law`` and ``d`` (s/m, Hunt–Crossley): the
+    suite's contact law (the default's otherwise)."""
     cls = get_engine(name)
-    FRICTION.set(friction)
+    contact = replace(ContactParams(), friction=friction, law=law)
+    if d is not None:
+        contact = replace(contact, d=d)
+    SUITE_CONTACT.set(contact)
     if not as_json:
-        print(f"conformance of {cls.name} ({cls.engine_version()}), {friction} friction")
+        hc = f", d = {contact.d:g} s/m" if law == "hunt-crossley" else ""
+        print(f"conformance of {cls.name} ({cls.engine_version()}), {law}{hc}, {friction} friction")
         print(TABLE_HEADER, flush=True)
-    results = run_suite(cls, tuple(contacts.split(",")),
-                        None if as_json else lambda r: print(format_row(r), flush=True))
+    modes = tuple(contacts.split(","))
+    total = sum(len(_RESULT_NAMES.get(check, (check,))) for check, (_, ms, _) in CHECKS.items()
+                for m in ms if m in modes or m == "off")
+    with tqdm(total=total, desc=f"check-engine {cls.name}", unit="check", leave=False,
+              disable=as_json) as bar:
+        def show(r: CheckResult) -> None:
+            bar.write(format_row(r))
+            bar.update()
+
+        results = run_suite(cls, modes, None if as_json else show)
     if as_json:
         print(json.dumps([asdict(r) for r in results], indent=2))
     else:

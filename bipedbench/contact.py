@@ -54,6 +54,20 @@ def normal_terms(params: ContactParams) -> tuple[float, float, float]:
     return params.k, params.c, 0.0
 
 
+def hunt_crossley_restitution(dv: float) -> float:
+    """Restitution of a free point mass under Hunt–Crossley at d·v_in = ``dv`` (v_in m/s, d
+    s/m): e = −x1/x0 with x1 − ln(1 + x1) = x0 − ln(1 + x0), x0 = dv, x1 ∈ (−1, 0); ≈ 1/dv
+    for dv ≫ 1, independent of k and the mass."""
+    if dv <= 0.0:
+        return 1.0
+    rhs = dv - math.log1p(dv)
+    lo, hi = -1.0 + 1e-300, 0.0  # x1 − ln(1 + x1) falls from +∞ to 0 on (−1, 0)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if mid - math.log1p(mid) > rhs else (lo, mid)
+    return -0.5 * (lo + hi) / dv
+
+
 def tangential_masses(q, spec: BipedSpec, ground: Ground) -> tuple[float, float]:
     """kg, each foot's effective mass along the ground tangent, 1/m_i = J_i M⁻¹ J_iᵀ.
 

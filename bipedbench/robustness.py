@@ -45,6 +45,7 @@ slices run separately (another grid, another engine) share the tables and the re
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
@@ -54,6 +55,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from tqdm import tqdm
 
 import bipedbench
 from bipedbench.cache import read_json, transient
@@ -232,8 +234,8 @@ class Runner:
     ran: int = 0  #: runs computed (not from the cache)
     rows: list[dict[str, Any]] = field(default_factory=list)
 
-    def batch(self, runs: list[Run]) -> list[dict[str, Any]]:
-        """The result rows of ``runs``, in order."""
+    def batch(self, runs: list[Run], desc: str = "runs") -> list[dict[str, Any]]:
+        """The result rows of ``runs``, in order (progress on stderr as ``desc``)."""
         results: list[dict[str, Any] | None] = [None] * len(runs)
         todo = []
         for i, r in enumerate(runs):
@@ -250,8 +252,10 @@ class Runner:
             tasks.append((r.combo.engine, scen, r.combo.contact,
                           duration_for(scen, self.steps), initial, self.steps))
         self.ran += len(tasks)
-        for j, status, value in run_tasks(run_one, tasks, self.workers, self.timeout,
-                                          self.executor, self.scheduler):
+        outcomes = run_tasks(run_one, tasks, self.workers, self.timeout, self.executor,
+                             self.scheduler)
+        for j, status, value in tqdm(outcomes, total=len(tasks), desc=desc, unit="run",
+                                     disable=not tasks):
             i = todo[j]
             if status == "ok":
                 res = value
@@ -308,13 +312,15 @@ class PushSearch:
 def push_searches(runner: Runner, cs: list[Combo], rtol: float) -> list[PushSearch]:
     """Bisect every combination's forward and backward push, all searches a round at a time."""
     searches = [PushSearch(c, s, rtol) for c in cs for s in (1, -1)]
-    while True:
+    for rnd in itertools.count(1):
         active = [(s, v) for s in searches if (v := s.next()) is not None]
         if not active:
-            return searches
-        rows = runner.batch([Run(s.combo, "push", push=s.sign * v) for s, v in active])
+            break
+        rows = runner.batch([Run(s.combo, "push", push=s.sign * v) for s, v in active],
+                            f"push bisection, round {rnd}")
         for (s, v), row in zip(active, rows, strict=True):
             s.update(v, row)
+    return searches
 
 
 def basin_runs(c: Combo, grid: int, xd_range: float, phi1d_range: float) -> list[Run]:
@@ -418,7 +424,8 @@ def stability(
     runner = Runner(out, steps, workers or default_workers(), timeout, executor, scheduler, force)
     searches = push_searches(runner, cs, rtol)
     if basin:
-        runner.batch([r for c in cs for r in basin_runs(c, grid, xd_range, phi1d_range)])
+        runner.batch([r for c in cs for r in basin_runs(c, grid, xd_range, phi1d_range)],
+                     "basin slices")
     runs = merged(out / "stability.parquet", pd.DataFrame(runner.rows, columns=ROW_COLUMNS))
     summary = merged(out / "stability_summary.parquet", summarize(cs, searches, runner.rows, steps))
     summary = against_reference(summary, runs)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bipedbench.contact import ContactLaw, implicit_slip, tangential_masses
+from bipedbench.contact import hunt_crossley_restitution as hc_restitution
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import SpecError
 from bipedbench.scenarios.scenario import load_scenario
@@ -17,16 +18,6 @@ from bipedbench.state import NQ, PHI0, Z, foot_kinematics
 
 SPEC = BipedSpec()
 HC = ContactParams(law="hunt-crossley", d=100.0)
-
-
-def hc_restitution(x0: float) -> float:
-    """e of a free mass under Hunt–Crossley at d·v_in = x0: x1 − ln(1 + x1) = x0 − ln(1 + x0)."""
-    rhs = x0 - math.log1p(x0)
-    lo, hi = -1.0 + 1e-300, 0.0  # x1 − ln(1 + x1) falls from +∞ to 0 on (−1, 0)
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if mid - math.log1p(mid) > rhs else (lo, mid)
-    return -0.5 * (lo + hi) / x0
 
 
 # --- the normal law ---------------------------------------------------------------------------
@@ -242,16 +233,21 @@ def test_implicit_friction_stays_within_the_conformance_tolerances(engine):
     assert hip <= 1e-3 and ang <= 1e-3, (hip, ang)
 
 
-def test_check_engine_runs_the_suite_with_the_chosen_friction():
-    """``check-engine --friction implicit`` runs every check under the implicit friction."""
+def test_check_engine_runs_the_suite_with_the_chosen_law():
+    """``check-engine --law hunt-crossley --friction implicit`` runs every check, the
+    reference's solution included, under that law."""
     import contextvars
 
     from bipedbench import conformance
 
-    def inside() -> tuple[str, str]:
-        conformance.FRICTION.set("implicit")
-        return (conformance._level_scenario().contact.friction,
-                conformance._setup(SPEC, "shared").contact.friction)
+    law = ContactParams(law="hunt-crossley", d=40.0, friction="implicit")
 
-    assert contextvars.copy_context().run(inside) == ("implicit", "implicit")
-    assert conformance._level_scenario().contact.friction == "explicit"
+    def inside() -> tuple[ContactParams, ContactParams, float]:
+        conformance.SUITE_CONTACT.set(law)
+        return (conformance._level_scenario().contact, conformance._setup(SPEC, "shared").contact,
+                float(conformance.reference_walk(1e-3, 0.3).grf.max()))
+
+    contact, setup, peak = contextvars.copy_context().run(inside)
+    assert contact == setup == law
+    assert conformance._level_scenario().contact == ContactParams()
+    assert peak != pytest.approx(float(conformance.reference_walk(1e-3, 0.3).grf.max()), rel=1e-3)

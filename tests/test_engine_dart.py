@@ -182,5 +182,5 @@ def test_declared_contract():
     assert DartEngine.name == "dart"
     assert DartEngine.engine_version().startswith("dartpy ")
     assert {m.parameter for m in DartEngine.native_mapping} == {"k", "c", "mu", "v_eps",
-                                                                "restitution"}
+                                                                "restitution", "law"}
     assert not dict((m.parameter, m.expressed) for m in DartEngine.native_mapping)["k"]

@@ -196,7 +196,7 @@ def test_native_mapping_uses_the_compiled_inverse_weight():
     nat = native_contact_params(CP, BW, inv, 1e-4)
     assert np.allclose(eng.model.pair_solref, [nat.solref, nat.solref])
     assert {m.parameter for m in MujocoEngine.native_mapping} == {
-        "k", "c", "mu", "v_eps", "restitution"}
+        "k", "c", "mu", "v_eps", "restitution", "law"}
 
 
 def test_pendulum_period_with_fixed_hip():

@@ -263,6 +263,6 @@ def test_native_friction_holds_on_a_slope_with_the_right_sign():
 
 def test_declared_mapping_covers_every_parameter():
     params = {m.parameter for m in PybulletEngine.native_mapping}
-    assert params == {"k", "c", "mu", "v_eps", "restitution"}
+    assert params == {"k", "c", "mu", "v_eps", "restitution", "law"}
     assert PybulletEngine.engine_version().startswith("pybullet ")
     assert len(JOINT_NAMES) == 8

@@ -46,7 +46,7 @@ def test_registered_and_declared():
     assert Capability.NATIVE_2D in caps and Capability.SHARED_CONTACT in caps
     assert Capability.NATIVE_COMPLIANT not in caps  # pymunk's contact is rigid
     mapped = {m.parameter: m for m in PymunkEngine.native_mapping}
-    assert set(mapped) == {"k", "c", "mu", "v_eps", "restitution"}
+    assert set(mapped) == {"k", "c", "mu", "v_eps", "restitution", "law"}
     assert not mapped["k"].expressed and mapped["mu"].expressed
     assert PymunkEngine.engine_version().startswith("pymunk 7")
 

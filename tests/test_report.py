@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from bipedbench.reports.html import format_delta, metric_tables, paper_rows, render, verdicts
+from bipedbench.reports.paper import claims
 from bipedbench.reports.tolerances import PAPER, SUMMARY_METRICS, VS_REFERENCE
 from bipedbench.validation.compass import compass_report_section
 
@@ -255,5 +256,8 @@ def test_verdicts_and_paper_table_in_headless_chromium(tmp_path):
     text = check_page(path)
     shared = next(v for v in verdicts(rows) if v["contact"] == "shared")
     assert all(part in text for part in [shared["headline"], shared["steady"], *shared["findings"]])
+    in_claims = sum((c["verdict"] == "not reproduced") + sum(e.verdict == "not reproduced"
+                                                             for e in c["entries"])
+                    for c in claims(rows))
     assert math.isclose(len(re.findall(r"\bnot reproduced\b", text)),
-                        sum(p["verdict"] == "not reproduced" for p in paper_rows(rows)))
+                        sum(p["verdict"] == "not reproduced" for p in paper_rows(rows)) + in_claims)

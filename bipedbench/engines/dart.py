@@ -83,6 +83,8 @@ class DartEngine:
                                       "foot has |F_t| = mu F_n): no regularization"),
         NativeMapping("restitution", True, "DynamicsAspect.setRestitutionCoeff(0) on foot "
                                            "spheres and ground"),
+        NativeMapping("law", False, "rigid contact: no normal law (Kelvin–Voigt or "
+                      "Hunt–Crossley); the closest is restitution 0"),
     )
 
     @classmethod

@@ -120,6 +120,12 @@ class MujocoEngine:
             "unilateral cone, as in the shared law (refsafe off: no row is replaced by "
             "MuJoCo's zero-restitution row)",
         ),
+        NativeMapping(
+            "law", False,
+            "Kelvin–Voigt only: the soft constraint's reference acceleration is linear in δ and "
+            "v_n (solref = (−k, −c)), so law = hunt-crossley has no native counterpart and the "
+            "native contact runs the Kelvin–Voigt law with the scenario's c; no d",
+        ),
     )
 
     def __init__(self, setup: SimSetup) -> None:

@@ -120,6 +120,9 @@ class PybulletEngine:
         NativeMapping("v_eps", False, "rigid Coulomb friction (LCP): no tanh regularization; "
                       "a stance foot sticks instead of creeping"),
         NativeMapping("restitution", True, "restitution = 0 on foot and plane (product → 0)"),
+        NativeMapping("law", False, "Kelvin–Voigt only: contactStiffness/contactDamping is a "
+                      "linear spring–damper, so law = hunt-crossley runs natively as "
+                      "Kelvin–Voigt with the scenario's c; no d"),
     )
 
     @classmethod

@@ -180,6 +180,8 @@ class PymunkEngine:
                       "regularization, the stance foot sticks instead of creeping"),
         NativeMapping("restitution", True, "Shape.elasticity = 0 on feet and ground "
                       "(multiplied → 0)"),
+        NativeMapping("law", False, "rigid contact: no normal law (Kelvin–Voigt or "
+                      "Hunt–Crossley); the closest is elasticity 0"),
     )
 
     @classmethod

@@ -23,6 +23,7 @@ from typing import Any
 from jinja2 import Environment, PackageLoader, select_autoescape
 
 import bipedbench
+from bipedbench.reports.paper import claims
 from bipedbench.reports.tolerances import PAPER, SUMMARY_METRICS, VS_REFERENCE, Metric, judge
 
 REFERENCE = "reference"
@@ -88,6 +89,8 @@ def format_tolerance(tol: float, kind: str, unit: str) -> str:
         return f"± {100 * tol:g} %"
     if kind == "min":
         return f"≥ {tol:g}{_unit(unit)}"
+    if kind == "max":
+        return f"≤ {tol:g}{_unit(unit)}"
     return f"± {tol:g}{_unit(unit)}"
 
 
@@ -268,7 +271,7 @@ def paper_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         diff, status = judge(ours, target.value, target.tol, target.kind)
         values = [float(r[name]) for r in others if _number(r.get(name))]
         within = sum(judge(v, target.value, target.tol, target.kind)[1] == "pass" for v in values)
-        tol = target.value if target.kind == "min" else target.tol
+        tol = target.value if target.kind in ("min", "max") else target.tol
         verdict, reason = _paper_verdict(ref, name, status)
         out.append({
             "metric": name, "label": m.label, "source": target.source,
@@ -328,13 +331,16 @@ def render(
     rows: list[dict[str, Any]], payloads: dict[str, dict[str, Any]], settings: dict[str, Any],
     sweeps: dict[str, Any] | None = None, bench: list[dict[str, Any]] | None = None,
     extra_sections: list[dict[str, Any]] | None = None, stability: dict[str, Any] | None = None,
+    family: dict[str, Any] | None = None,
 ) -> str:
-    """The report page as a string (``stability``: :func:`bipedbench.reports.stability.section`)."""
+    """The report page as a string (``stability``: :func:`bipedbench.reports.stability.section`;
+    ``family``: the stored tuned slope family, Fig. 7's fallback without a slope sweep)."""
     env = Environment(loader=PackageLoader("bipedbench.reports", "templates"),
                       autoescape=select_autoescape(["html", "j2"]))
     template = env.get_template("report.html.j2")
     return template.render(
         verdicts=verdicts(rows), tables=metric_tables(rows), paper=paper_rows(rows),
+        claims=claims(rows, sweeps, family),
         trials=rows,
         grf_groups=[(s, c) for s, c, _ in groups(rows)],
         provenance=provenance(rows, settings),

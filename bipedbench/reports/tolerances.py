@@ -18,7 +18,7 @@ class Target:
 
     value: float
     tol: float
-    kind: str  #: "rel" (|x/v − 1| ≤ tol), "abs" (|x − v| ≤ tol) or "min" (x ≥ v)
+    kind: str  #: "rel" (|x/v − 1| ≤ tol), "abs" (|x − v| ≤ tol), "min" (x ≥ v) or "max" (x ≤ v)
     source: str
 
 
@@ -59,9 +59,10 @@ PAPER: dict[str, Target] = {
     "theta_td_rad": Target(0.32, 0.03, "abs", "paper §3.1: hip angle 0.32 rad"),
     "double_support_fraction": Target(0.20, 0.05, "abs", "paper §3.2: double support ~20 % of a stride"),
     "duty_factor": Target(0.61, 0.05, "abs", "human stance 60–62 % of the cycle (Kirtley)"),
-    "grf_loading_bw": Target(1.2, 0.25, "rel", "human vertical GRF loading peak ~1.2 BW (Keller 1996)"),
-    "grf_valley_bw": Target(0.75, 0.25, "rel", "human mid-stance valley ~0.7–0.8 BW (Keller 1996)"),
-    "grf_pushoff_bw": Target(1.2, 0.25, "rel", "human vertical GRF push-off peak ~1.2 BW (Keller 1996)"),
+    "grf_impact_bw": Target(2.0, 0.0, "max", "human-like landing: impact peak ≤ 2 BW"),
+    "grf_loading_bw": Target(1.15, 0.15, "abs", "human vertical GRF loading peak 1.0–1.3 BW (Keller 1996)"),
+    "grf_valley_bw": Target(0.75, 0.15, "abs", "human mid-stance valley 0.6–0.9 BW (Keller 1996)"),
+    "grf_pushoff_bw": Target(1.15, 0.15, "abs", "human vertical GRF push-off peak 1.0–1.3 BW (Keller 1996)"),
 }
 
 #: the summary table's columns, in order
@@ -94,10 +95,12 @@ def judge(value: object, target: float, tol: float, kind: str) -> tuple[float | 
     v, t = float(value), float(target)  # type: ignore[arg-type]
     if kind == "min":
         return v - t, "pass" if v >= t else "fail"
+    if kind == "max":
+        return v - t, "pass" if v <= t else "fail"
     if kind == "rel":
         if t == 0:
             return None, "n/a"
         d = v / t - 1
         return d, "pass" if abs(d) <= tol else "fail"
     d = v - t
-    return d, "pass" if abs(d) <= tol else "fail"
+    return d, "pass" if abs(d) <= tol + 1e-12 * max(1.0, abs(t)) else "fail"  # a bound is in

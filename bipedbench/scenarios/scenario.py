@@ -123,9 +123,11 @@ _ORBIT_INPUTS = ("gait", "body", "contact", "ground")
 
 
 def check_field(name: str, value: Any) -> Any:
-    """``value`` checked by the rule of the Scenario number ``name`` (``duration``, ``dt``): one
-    rule for a file, ``--set``, a flag and a gait file's orbit."""
-    meta = next(f.metadata for f in fields(Scenario) if f.name == name)
+    """``value`` checked by the rule of the Scenario number ``name`` (``duration``, ``dt``, or
+    a table's ``contact.d``): one rule for a file, ``--set``, a flag and a gait file's orbit."""
+    table, _, key = name.rpartition(".")
+    owner = type(getattr(Scenario(), table)) if table else Scenario
+    meta = next(f.metadata for f in fields(owner) if f.name == key)
     return check_value(name, value, float, meta)
 
 

@@ -169,6 +169,11 @@ class Box2dEngine:
             "restitution", True,
             "b2Fixture.restitution = 0 on feet and ground (Box2D mixes by max → 0)",
         ),
+        NativeMapping(
+            "law", False,
+            "rigid contact: no normal law (Kelvin–Voigt or Hunt–Crossley); the closest is "
+            "restitution 0",
+        ),
     )
 
     def __init__(self, setup: SimSetup) -> None:

@@ -32,7 +32,7 @@ def test_registered_through_the_entry_point_only():
     assert info["source"] == "bipedbench-box2d"
     assert info["target"] == "bipedbench_box2d.adapter:Box2dEngine"
     assert get_engine("box2d") is Box2dEngine
-    assert {m["parameter"] for m in info["native_contact"]} == {"k", "c", "mu", "v_eps", "restitution"}
+    assert {m["parameter"] for m in info["native_contact"]} == {"k", "c", "mu", "v_eps", "restitution", "law"}
 
 
 def test_the_plugin_ships_its_own_gaits():

@@ -150,17 +150,17 @@ class DrakeEngine:
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = (
         NativeMapping(
             "k", True,
-            "point contact (ContactModel.kPoint), SAP approximation: point_contact_stiffness = k "
-            "on the foot sphere, inf on the ground half-space (Drake combines stiffnesses in "
-            "series, so the pair's stiffness is exactly k, N/m); penetration of the sphere = δ "
-            "of the foot point (half-space shifted by −foot_radius along its normal)",
+            "point contact (ContactModel.kPoint): point_contact_stiffness = 2k on the foot "
+            "sphere and on the ground half-space (Drake combines stiffnesses in series, so the "
+            "pair's stiffness is exactly k, N/m); penetration of the sphere = δ of the foot "
+            "point (half-space shifted by −foot_radius along its normal)",
         ),
         NativeMapping(
             "c", True,
-            "SAP's linear Kelvin–Voigt dissipation, F_n = (k·δ − τ·k·v_n)₊ with "
-            "relaxation_time τ = c/k on the foot sphere and 0 on the ground (Drake adds the "
-            "two): exactly the spec's c (N s/m), never pulling; evaluated implicitly at the end "
-            "of the step",
+            "law = kelvin-voigt: the SAP approximation's linear dissipation, "
+            "F_n = (k·δ − τ·k·v_n)₊ with relaxation_time τ = c/(2k) on both geometries (Drake "
+            "adds the two): exactly the spec's c (N s/m), never pulling; evaluated implicitly "
+            "at the end of the step",
         ),
         NativeMapping(
             "mu", True,
@@ -178,6 +178,13 @@ class DrakeEngine:
             "no separate coefficient: the impact follows from the same spring–damper and the "
             "unilateral normal force, as in the shared law",
         ),
+        NativeMapping(
+            "law", True,
+            "law = hunt-crossley: the lagged approximation (discrete_contact_approximation = "
+            "'lagged', SAP-family) with hunt_crossley_dissipation = d on both geometries "
+            "(combined weighted by stiffness: d), F_n = k·δ·(1 + d·δ̇)₊; a free drop's "
+            "restitution matches the law's closed form to 1e-4",
+        ),
     )
 
     def __init__(self, setup: SimSetup) -> None:
@@ -194,8 +201,8 @@ class DrakeEngine:
         self._fixed = setup.fixed_hip
         self._s0 = spec.foot_offset
         config = MultibodyPlantConfig(
-            time_step=setup.dt, discrete_contact_approximation="sap", contact_model="point",
-            use_sampled_output_ports=True,
+            time_step=setup.dt, discrete_contact_approximation=self._approximation(setup),
+            contact_model="point", use_sampled_output_ports=True,
         )
         if self._native:
             builder = DiagramBuilder()
@@ -273,20 +280,36 @@ class DrakeEngine:
         self._grf = np.zeros((2, 2))
         self.set_state(np.zeros(NQ), np.zeros(NQ))
 
+    @staticmethod
+    def _approximation(setup: SimSetup) -> str:
+        """SAP (linear Kelvin–Voigt dissipation) or, for a native Hunt–Crossley law, Drake's
+        lagged approximation of it (the SAP-family model whose dissipation is Hunt–Crossley's d)."""
+        native_hc = setup.mode == "native" and setup.contact.law == "hunt-crossley"
+        return "lagged" if native_hc else "sap"
+
+    def _material(self) -> ProximityProperties:
+        """One geometry's contact material. Both geometries of a pair carry it: Drake combines
+        stiffnesses in series (2k ‖ 2k = k), relaxation times by sum (c/2k + c/2k = c/k) and
+        Hunt–Crossley dissipations weighted by stiffness (d, d → d)."""
+        contact = self.setup.contact
+        props = ProximityProperties()
+        hc = contact.law == "hunt-crossley"
+        AddContactMaterial(properties=props, point_stiffness=2.0 * contact.k,
+                           friction=CoulombFriction(contact.mu, contact.mu),
+                           dissipation=contact.d if hc else None)
+        if not hc:
+            props.AddProperty("material", "relaxation_time", 0.5 * contact.c / contact.k)
+        return props
+
     def _add_contact_geometry(self, plant: MultibodyPlant, feet: list) -> list:
-        spec, contact, ground = self.setup.spec, self.setup.contact, self.setup.ground
-        friction = CoulombFriction(contact.mu, contact.mu)
+        spec, ground = self.setup.spec, self.setup.ground
         spheres = []
         for foot in feet:
-            props = ProximityProperties()
-            AddContactMaterial(properties=props, point_stiffness=2.0 * contact.k, friction=friction)
-            props.AddProperty("material", "relaxation_time", 0.5 * contact.c / contact.k)
             spheres.append(plant.RegisterCollisionGeometry(
-                foot, RigidTransform(), Sphere(spec.foot_radius), f"{foot.name()}_sphere", props))
+                foot, RigidTransform(), Sphere(spec.foot_radius), f"{foot.name()}_sphere",
+                self._material()))
         nx, nz = ground.normal
-        props = ProximityProperties()
-        AddContactMaterial(properties=props, point_stiffness=2.0 * contact.k, friction=friction)
-        props.AddProperty("material", "relaxation_time", 0.5 * contact.c / contact.k)
+        props = self._material()
         r = spec.foot_radius
         pose = HalfSpace.MakePose(np.array([nx, 0.0, nz]), np.array([-r * nx, 0.0, -r * nz]))
         plant.RegisterCollisionGeometry(plant.world_body(), pose, HalfSpace(), "ground", props)

@@ -31,7 +31,7 @@ def test_registered_through_the_entry_point_only():
     assert info["source"] == "bipedbench-drake"
     assert info["target"] == "bipedbench_drake.adapter:DrakeEngine"
     assert get_engine("drake") is DrakeEngine
-    assert {m["parameter"] for m in info["native_contact"]} == {"k", "c", "mu", "v_eps", "restitution"}
+    assert {m["parameter"] for m in info["native_contact"]} == {"k", "c", "mu", "v_eps", "restitution", "law"}
 
 
 @pytest.mark.parametrize("mode", ["shared", "native", "off"])
@@ -131,3 +131,23 @@ def test_identical_runs_are_bit_identical():
     a = simulate(DrakeEngine, setup("native"), program, q0, qd0, 0.25)
     b = simulate(DrakeEngine, setup("native"), program, q0, qd0, 0.25)
     assert np.array_equal(a.q, b.q) and np.array_equal(a.grf, b.grf)
+
+
+@pytest.mark.parametrize("d", [50.0, 100.0])
+def test_native_hunt_crossley_rebounds_with_the_laws_restitution(d):
+    """The walker dropped at 0.2 m/s onto both feet, legs vertical, g ≈ 0: Drake's lagged
+    Hunt–Crossley contact gives the free mass's closed-form restitution, as the shared law does."""
+    from dataclasses import replace
+
+    from bipedbench.contact import hunt_crossley_restitution
+
+    law = ContactParams(law="hunt-crossley", d=d)
+    spec = replace(SPEC, gravity=1e-6)
+    q, qd = np.zeros(NQ), np.zeros(NQ)
+    q[Z], qd[Z] = spec.foot_offset + 1e-5, -0.2
+    for mode in ("native", "shared"):
+        sim = simulate(DrakeEngine, SimSetup(spec, Ground(), law, mode, 1e-4), HoldProgram(),
+                       q, qd, 0.08, stop_on_fall=False)
+        assert sim.qd[-1, Z] / 0.2 == pytest.approx(hunt_crossley_restitution(0.2 * d), abs=1e-4)
+    assert DrakeEngine._approximation(SimSetup(spec, Ground(), law, "native", 1e-4)) == "lagged"
+    assert DrakeEngine._approximation(SimSetup(spec, Ground(), CONTACT, "native", 1e-4)) == "sap"
