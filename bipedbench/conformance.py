@@ -61,16 +61,12 @@ class CheckResult:
     detail: str = ""
 
 
-class HoldProgram:
-    """All slides held at zero (the neutral leg)."""
+class HoldProgram(JointProgram):
+    """All slides held at zero (the neutral leg): the gait program with no kick and no knee, so
+    the compiled reference solver evaluates it too."""
 
-    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        z = np.zeros(4)
-        return z, z, z
-
-    def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        z = np.zeros((len(t), 4))
-        return z, z
+    def __init__(self) -> None:
+        super().__init__(Gait(A=0.0, knee=False), BipedSpec(), Ground())
 
 
 #: the shared law of this run of the suite: the default, or another normal law (Hunt–Crossley

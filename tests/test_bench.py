@@ -31,6 +31,7 @@ def _stepped(name: str) -> bool:
 STEPPED = [p for p in engine_params() if _stepped(p.values[0])]
 
 
+@pytest.mark.slow  # two engines' harness, bare and mj_step loops, and the reference solvers (~30 s)
 def test_bench_json_prints_the_fields(capsys):
     assert main(["bench", "--engines", "reference,mujoco", "--contact", "shared,native",
                  "--steps", "300", "--reps", "1", "--json"]) == 0

@@ -7,11 +7,15 @@ from bipedbench.engines.registry import BUILTIN, describe, get_engine
 
 from .conftest import engine_params
 
-CASES = [(check, mode) for check, (_, modes, _) in CHECKS.items() for mode in modes]
+#: checks that take long in every engine, run in the slow set (CI runs both)
+SLOW = {"pendulum"}  # ten periods (17 s) of swing per engine
+CASES = [pytest.param(check, mode, id=f"{check}-{mode}",
+                      marks=[pytest.mark.slow] if check in SLOW else [])
+         for check, (_, modes, _) in CHECKS.items() for mode in modes]
 
 
 @pytest.mark.parametrize("engine", engine_params())
-@pytest.mark.parametrize(("check", "mode"), CASES, ids=[f"{c}-{m}" for c, m in CASES])
+@pytest.mark.parametrize(("check", "mode"), CASES)
 def test_conformance(engine, check, mode):
     cls = get_engine(engine)
     results = run_check(cls, check, mode)

@@ -251,3 +251,32 @@ def test_check_engine_runs_the_suite_with_the_chosen_law():
     assert contact == setup == law
     assert conformance._level_scenario().contact == ContactParams()
     assert peak != pytest.approx(float(conformance.reference_walk(1e-3, 0.3).grf.max()), rel=1e-3)
+
+
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet", "dart", "pymunk"])
+def test_hunt_crossley_touchdown_force_starts_from_zero(engine):
+    """The conformance gait's touchdowns (normal speed v, 0.5–0.7 m/s) at dt = 1e-4: the force
+    of a touchdown's first engine step is at most k·v·dt·(1 + d·v), the law after one step of
+    penetration (→ 0 with dt), where Kelvin–Voigt's is its full c·v (~4.7 BW) at once."""
+    from bipedbench import conformance
+
+    def onsets(contact: ContactParams) -> list[tuple[float, float]]:
+        """(force N, normal speed m/s just before) of every touchdown's first engine step."""
+        scen = replace(conformance._level_scenario(), contact=contact)
+        sim = conformance._walk(get_engine(engine), scen, "shared", 1e-4, 0.6)
+        out = []
+        for foot in (0, 1):
+            on = sim.grf[:, foot, 1] > 0
+            for i in np.flatnonzero(on[1:] & ~on[:-1]) + 1:
+                vel = foot_kinematics(sim.q[i - 1], sim.qd[i - 1], SPEC.foot_offset)[1]
+                out.append((float(sim.grf[i, foot, 1]), -float(vel[foot, 1])))
+        return out
+
+    landing = 0.1  # m/s: a landing, not a graze or a re-touch of a rising foot
+    hc = [o for o in onsets(HC) if o[1] > landing]
+    kv = [o for o in onsets(ContactParams()) if o[1] > landing]
+    assert len(hc) >= 2 and len(kv) >= 2
+    for force, v in hc:
+        assert 0 < force <= HC.k * v * 1e-4 * (1 + HC.d * v) * 1.05, (force, v)
+    for force, v in kv:
+        assert force == pytest.approx(ContactParams().c * v, rel=0.1), (force, v)

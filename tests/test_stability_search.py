@@ -100,6 +100,7 @@ def _calibrated(scen, s: np.ndarray) -> StepMap:
     return StepMap("mujoco", scen, "shared").calibrate_slides(s)
 
 
+@pytest.mark.slow  # a search of BUDGET orbit solves in MuJoCo (~25 s)
 def test_search_keeps_the_best_orbit(search, level_mujoco):
     assert 1 <= len(search.history) <= BUDGET == search.evaluations
     p0, r0, m0, ok0 = search.history[0]
@@ -126,6 +127,7 @@ def test_search_keeps_the_best_orbit(search, level_mujoco):
     assert f"{search.converged_count} converged" in search.summary()
 
 
+@pytest.mark.slow
 def test_written_gait_loads_back(search, tmp_path):
     path = write_stable_gait(search, tmp_path / "level-mujoco-shared-stable.toml")
     scen, info = load_gait(path)  # the scenario named by the file

@@ -372,6 +372,8 @@ class ReferenceEngine:
             if not np.all(np.isfinite(self.y)):
                 ys[idx:] = np.nan
                 break
+        else:  # samples within rounding after the last stop (an event at t_end): its state
+            ys[idx:], modes_at[idx:] = self.y, [m == IN_CONTACT for m in modes]
         return self._outputs(slides, t_samples, ys, modes_at)
 
     # --- the compiled solver ---------------------------------------------------------------

@@ -729,6 +729,10 @@ def integrate(t, y, modes, peaks, ts, p, ph, contact_on, gated, fixed_hip, rtol,
                 for j in range(8):
                     ys[r, j] = np.nan
             break
+    if status == OK and _finite(y):  # samples within rounding after the last stop: its state
+        for r in range(idx, n):
+            _copy(y, ys[r])
+            on_at[r, 0], on_at[r, 1] = modes[0] == IN_CONTACT, modes[1] == IN_CONTACT
     return status, t, ys, on_at, recs[:count[0]]
 
 
