@@ -208,40 +208,96 @@ def cmd_compare(args: argparse.Namespace) -> int:
     )
 
 
-def _seeded_contact_overrides(args: argparse.Namespace) -> dict | None:
-    """The ``--set contact.*`` values to apply over a ``--seed`` gait's own contact law; a
-    ``--set gait.*`` with a seed is refused (the seed orbit is the gait)."""
+def _seeded_overrides(args: argparse.Namespace, scen: Scenario) -> tuple[dict | None, dict | None]:
+    """The ``--set contact.*`` and ``--set gait.*`` values to apply over a ``--seed`` gait's
+    own (checked on ``scen``, which has them applied); a ``--set gait.*`` with a seed is
+    refused unless conditions are imposed (then the seed's gait is a start, not the gait)."""
     from bipedbench.config import parse_override
     from bipedbench.errors import NO_VALUE, SpecError
 
     if not args.seed:
-        return None
+        return None, None
     items = [parse_override(o) for o in args.overrides or []]
     for key, _ in items:
-        if key.startswith("gait."):
+        if key.startswith("gait.") and not args.impose:
             raise SpecError(f"--set {key}", NO_VALUE, "the gait of a --seed run is the seed "
                                                       "orbit's: drop --seed to tune from the "
-                                                      "scenario's gait")
-    return {k.partition(".")[2]: v for k, v in items if k.startswith("contact.")} or None
+                                                      "scenario's gait, or --impose conditions")
+    contact = {k.partition(".")[2]: v for k, v in items if k.startswith("contact.")} or None
+    gait = {f: getattr(scen.gait, f) for f in (k.partition(".")[2] for k, _ in items
+                                               if k.startswith("gait."))} or None
+    return contact, gait
+
+
+def _imposed(args: argparse.Namespace, free: tuple[str, ...]) -> dict[str, float]:
+    """``--impose`` as name -> target, checked against ``--free`` and ``--objective``."""
+    from bipedbench.errors import NO_VALUE, SpecError
+
+    impose: dict[str, float] = {}
+    for name, value in args.impose:
+        if name in impose:
+            raise SpecError("--impose", name, "is imposed twice")
+        impose[name] = value
+    if impose and args.objective != "orbit":
+        raise SpecError("--impose", NO_VALUE, "needs --objective orbit")
+    if len(impose) > len(free):
+        raise SpecError("--impose", ",".join(impose), f"{len(impose)} condition(s) need at least "
+                        f"as many --free fields (free: {','.join(free)})")
+    return impose
+
+
+def _impose_item(text: str) -> tuple[str, float]:
+    """One ``--impose NAME=VALUE``: an imposable quantity of the step and its target."""
+    import math
+
+    from bipedbench.tuning.orbit import IMPOSABLE, MIN_ADVANCE
+
+    name, sep, raw = (t.strip() for t in text.partition("="))
+    try:
+        if not sep or name not in IMPOSABLE:
+            raise SpecError("--impose", text, f"must be NAME=VALUE with NAME one of "
+                                              f"{', '.join(IMPOSABLE)}")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise SpecError(f"--impose {name}", raw, "must be a number") from None
+        lo, hi, unit = (MIN_ADVANCE, 5.0, "m") if name == "advance" else (0.0, 1.0, "rad")
+        if not (math.isfinite(value) and lo < value < hi):
+            raise SpecError(f"--impose {name}", raw, f"must be in ({lo}, {hi}) {unit}")
+    except SpecError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return name, value
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
     from bipedbench.engines.registry import get_entry
     from bipedbench.scenarios.scenario import load_scenario
-    from bipedbench.tuning.tune import tune
+    from bipedbench.tuning.tune import ORBIT_FREE, tune
 
     get_entry(args.engine)
     if args.objective == "stability":
+        _imposed(args, ())
         return _tune_stability(args)
+    free = tuple(args.free.split(",")) if args.free else ("T_step", "A")
+    for f in free:
+        if f not in ORBIT_FREE:
+            raise SpecError("--free", f, f"must be among the program's fields "
+                                         f"({', '.join(ORBIT_FREE)}) with --objective orbit")
+    impose = _imposed(args, free)
     scen = load_scenario(args.scenario, args.overrides)
     command = "bipedbench " + " ".join(sys.argv[1:]) if sys.argv[1:] else None
-    free = tuple(f for f in (args.engine_free or "").split(",") if f)
+    engine_free = tuple(f for f in (args.engine_free or "").split(",") if f)
+    contact, gait = _seeded_overrides(args, scen)
     res = tune(args.engine, scen, args.contact, seed=args.seed, out=args.out or "default",
                n_candidates=args.candidates, rng_seed=args.rng_seed, command=command,
-               engine_free=free, contact_overrides=_seeded_contact_overrides(args))
+               engine_free=engine_free, contact_overrides=contact, free=free, impose=impose,
+               gait_overrides=gait, workers=args.workers)
     orbit = res.orbit
+    achieved = "".join(f", {k} {v:.6g} (imposed {impose[k]:.6g})"
+                       for k, v in orbit.achieved().items())
     print(f"wrote {res.path}: residual {orbit.residual:.2e}, largest |multiplier| "
-          f"{max(abs(m) for m in orbit.multipliers):.3f}, steps before fall {res.steps_before_fall}")
+          f"{max(abs(m) for m in orbit.multipliers):.3f}, steps before fall "
+          f"{res.steps_before_fall}{achieved}")
     return 0
 
 
@@ -279,7 +335,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from bipedbench.sweeps import run_sweep
 
     get_entry(args.engine)
-    result = run_sweep(args.name, args.engine, args.points, args.workers, Path(args.out))
+    if args.gait is not None and args.name != "step-length":
+        raise SpecError("--gait", args.gait, "applies to the step-length sweep only")
+    result = run_sweep(args.name, args.engine, args.points, args.workers, Path(args.out),
+                       gait=args.gait)
     for row in result["rows"]:
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                         for k, v in row.items()))
@@ -311,7 +370,8 @@ def cmd_check_engine(args: argparse.Namespace) -> int:
 
     get_engine(args.engine)  # unknown or unavailable -> error before anything runs
     return _isolated(f"check-engine {args.engine}", check_engine, name=args.engine,
-                     contacts=args.contact, as_json=args.json, friction=args.friction)
+                     contacts=args.contact, as_json=args.json, friction=args.friction,
+                     law=args.law, d=args.d)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -377,7 +437,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="orbit: a periodic orbit (default); stability: from the stored orbit, the "
                         "gait whose orbit has the smallest largest |Floquet multiplier|")
     p.add_argument("--free", type=at.gait_fields("--free"), default=None, metavar="FIELDS",
-                   help="--objective stability: the gait fields searched (default A,T_step,psi)")
+                   help="gait fields solved for with the orbit in the reference (default T_step,A; "
+                        "a field left out is held at the scenario's or --set value); --objective "
+                        "stability: the gait fields searched (default A,T_step,psi)")
+    p.add_argument("--impose", type=_impose_item, action="append", default=[],
+                   metavar="NAME=VALUE",
+                   help="a condition on one step of the orbit, one more equation (so one more "
+                        "--free field): theta_td (rad, half the inter-leg angle at the other "
+                        "foot's touchdown) or advance (m, step length); repeatable")
+    _workers_arg(p)
     p.add_argument("--budget", type=_positive_int("--budget"), default=30,
                    help="--objective stability: candidate orbits solved (default 30)")
     p.add_argument("--out", type=at.out_file(), default=None,
@@ -449,6 +517,9 @@ def build_parser() -> argparse.ArgumentParser:
     _engine_arg(p)
     p.add_argument("--points", type=_positive_int("--points"), default=9,
                    help="points of the sweep (default: %(default)s)")
+    p.add_argument("--gait", type=at.gait_file("--gait"), default=None, metavar="FILE",
+                   help="step-length: the level gait TOML whose clock is scaled (default: the "
+                        "reference's stored level gait)")
     _workers_arg(p)
     p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
     p.set_defaults(func=cmd_sweep)
@@ -492,6 +563,10 @@ def build_parser() -> argparse.ArgumentParser:
     _contacts_arg(p)
     p.add_argument("--friction", choices=("explicit", "implicit"), default="explicit",
                    help="how a fixed-step engine applies the shared law's friction (default explicit)")
+    p.add_argument("--law", choices=("kelvin-voigt", "hunt-crossley"), default="kelvin-voigt",
+                   help="the shared law's normal force (default kelvin-voigt)")
+    p.add_argument("--d", type=at.scenario_field("--d", "contact.d"), default=None, metavar="S/M",
+                   help="--law hunt-crossley: its dissipation d (default the law's 100 s/m)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_check_engine)
     return parser

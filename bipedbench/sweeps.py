@@ -12,9 +12,9 @@
   symmetric landing only near θ = 0.32 rad.)
 * ``slope`` (Fig. 7): α from −0.2 to 0.2 rad at θ = 0.27 rad with the knee program on: the
   basic motion's nominal A and T_step against α (the paper computed Fig. 7 from the basic
-  movement), beside the tuned values: the reference's slope orbit continued in α with A
-  solved at a constant step length (:mod:`bipedbench.tuning.family`) and every engine's
-  stored orbits.
+  movement), beside the tuned values: the reference's slope orbit continued in α by
+  pseudo-arclength with A solved at a constant step length (:mod:`bipedbench.tuning.family`,
+  with its largest |Floquet multiplier|) and every engine's stored orbits.
 """
 
 from __future__ import annotations
@@ -49,9 +49,10 @@ def classify_touchdown(rate_ratio: float | None) -> str:
     return "normal"
 
 
-def _step_length_point(engine: str, scale: float) -> dict[str, Any]:
-    """One step of the tuned level gait with its clock period scaled by ``scale``."""
-    base = with_tuned_gait(load_scenario("level"), "reference", "shared")
+def _step_length_point(engine: str, scale: float, gait_file: str = "auto") -> dict[str, Any]:
+    """One step of a level gait with its clock period scaled by ``scale``: the reference's
+    stored level gait, or ``gait_file`` (a gait TOML, its contact law included)."""
+    base = with_tuned_gait(load_scenario("level"), "reference", "shared", gait_file)
     g = base.gait
     gait = replace(g, T_step=g.T_step * scale, v0=g.v0 * scale, v_sw=g.v_sw * scale)
     scen = replace(base, name=f"x{scale:.3f}", gait=gait, duration=1.5 * gait.T_step,
@@ -77,47 +78,54 @@ def _step_length_point(engine: str, scale: float) -> dict[str, Any]:
 
 
 def _slope_point(engine: str, alpha: float, theta: float = 0.27) -> dict[str, Any]:
-    from bipedbench.tuning.basic_motion import nominal_gait
+    """The basic motion's nominal A (m) and T_step (s) at slope α (rad); the label says how
+    the symmetric landing was found, or why there is none."""
+    from bipedbench.tuning.basic_motion import STANCE_TOL, nominal_gait
 
-    spec = BipedSpec()
     try:
-        nominal = nominal_gait(spec, theta, alpha)
-        a_nom, t_nom = nominal["A"], nominal["T_step"]
+        nominal = nominal_gait(BipedSpec(), theta, alpha)
     except RuntimeError as err:
-        a_nom = t_nom = None
-        note = str(err)
-    else:
-        note = ""
-    return {"engine": "basic motion", "slope": alpha, "theta": theta, "A": a_nom,
-            "T_step": t_nom, "label": note}
+        return {"engine": "basic motion", "slope": alpha, "theta": theta, "A": None,
+                "T_step": None, "label": str(err)}
+    how = nominal["how"]
+    stance = how["landing_stance_angle_rad"]
+    return {"engine": "basic motion", "slope": alpha, "theta": theta, "A": nominal["A"],
+            "T_step": nominal["T_step"], "v_launch": how["launch_speed_mps"],
+            "label": f"launch {how['launch_speed_mps']:.3f} m/s, lands at φ_sw "
+                     f"{how['landing_swing_angle_rad']:.3f} / φ_st {stance:.3f} rad"
+                     f"{'' if abs(stance + theta) < STANCE_TOL else ' (stance leg short of −θ)'}"}
 
 
 def _tuned_slope_points() -> list[dict[str, Any]]:
     """Tuned A and T_step by slope: the reference's slope family, then every stored gait.
 
     The family (:mod:`bipedbench.tuning.family`) is the slope orbit continued in α with
-    T_step held and A solved at a constant step length; the stored gaits are each engine's
-    own level and slope orbits.
+    T_step held and A solved at a constant step length, in arclength order (its line turns
+    at the fold); the stored gaits are each engine's own level and slope orbits.
     """
     from bipedbench.tuning.family import stored_family
     from bipedbench.tuning.tune import gaits_dir, load_gait
 
-    rows = []
     family = stored_family()
+    fam_rows = []
     for r in (family or {}).get("rows", []):
-        if r["converged"]:
-            rows.append({"engine": "tuned family (reference)", "slope": r["slope"],
+        scuff = len(r["swing_contacts_s"]) > 1
+        fam_rows.append({"engine": "tuned family (reference)", "slope": r["slope"],
                          "theta": family["theta"], "A": r["A"], "T_step": r["T_step"],
+                         "max_multiplier": r["max_multiplier"], "arclength": r["arclength"],
                          "label": f"residual {r['residual']:.0e}, max|λ| "
-                                  f"{r['max_multiplier']:.2f}"})
+                                  f"{r['max_multiplier']:.2f}"
+                                  f"{', swing foot scuffs' if scuff else ''}"})
+    rows = []
     paths = [p for name in ("level", "slope") for p in gaits_dir().glob(f"{name}-*-shared.toml")]
     for path in sorted(paths):
         scen, orbit = load_gait(path)
         if orbit.get("converged"):
             rows.append({"engine": f"tuned ({orbit.get('engine', '?')})",
                          "slope": scen.ground.slope, "theta": scen.gait.theta, "A": scen.gait.A,
-                         "T_step": scen.gait.T_step, "label": path.name})
-    return sorted(rows, key=lambda r: (r["engine"], r["slope"]))
+                         "T_step": scen.gait.T_step, "max_multiplier": orbit.get("max_multiplier"),
+                         "label": path.name})
+    return fam_rows + sorted(rows, key=lambda r: (r["engine"], r["slope"]))
 
 
 def _check_sweep_args(points: int, workers: int | None, out: Path | None) -> None:
@@ -135,17 +143,20 @@ def _check_sweep_args(points: int, workers: int | None, out: Path | None) -> Non
 
 
 def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: int | None = None,
-              out: Path | None = None) -> dict[str, Any]:
-    """Run one sweep; returns (and writes to ``out/sweeps/NAME.json``) its plot-ready table."""
+              out: Path | None = None, gait: str | None = None) -> dict[str, Any]:
+    """Run one sweep; returns (and writes to ``out/sweeps/NAME.json``) its plot-ready table.
+
+    ``gait``: the step-length sweep's base gait, a gait TOML (default: the reference's stored
+    level gait)."""
     _check_sweep_args(points, workers, out)
     if name == "step-length":
         xs = np.linspace(0.8, 1.3, points)
-        tasks = [(engine, float(x)) for x in xs]
+        tasks = [(engine, float(x), gait or "auto") for x in xs]
         fn, x_name, ys = _step_length_point, "theta", ["rate_ratio", "touchdown_phase", "T_step"]
     elif name == "slope":
         xs = np.linspace(-0.2, 0.2, points)
         tasks = [(engine, float(x)) for x in xs]
-        fn, x_name, ys = _slope_point, "slope", ["A", "T_step"]
+        fn, x_name, ys = _slope_point, "slope", ["A", "T_step", "max_multiplier"]
     else:
         from bipedbench.errors import SpecError
 

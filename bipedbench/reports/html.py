@@ -36,6 +36,7 @@ AXIS_TITLES = {
     "theta": "θ, half inter-leg angle (rad)", "slope": "ground slope (rad)",
     "A": "ankle amplitude A (m)", "T_step": "step period T_step (s)",
     "rate_ratio": "rate ratio (–)", "touchdown_phase": "touchdown phase (fraction of step)",
+    "max_multiplier": "largest |Floquet multiplier| (–)",
 }
 
 

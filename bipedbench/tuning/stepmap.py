@@ -18,10 +18,21 @@ The map is evaluated through the engine-agnostic driver
 with the engine's time step adjusted to ``T_step / round(T_step / dt)`` so that the
 section falls exactly on a step. The pseudo-engine ``"batch"`` evaluates it with the
 vectorized RK4 of :mod:`bipedbench.tuning.search` instead (fast, for seeding).
+
+θ at touchdown (``StepResult.theta_td``, measured when the map is built with
+``touchdown=True``): half the inter-leg angle |φ0 − φ1|/2 at the first touchdown of the other
+foot (leg 1) inside the step with that foot ahead of the stance foot along the ground. The
+touchdown is, by path: the reference's located contact switch (δ = 0; the reference then runs
+its solver directly, at its default tolerance unless ``rtol`` is set, and integrates a second
+time to that instant for the state there); the driver's located crossing of 1 % BW of the
+normal force, the angles linear between the engine's steps (as in
+:mod:`bipedbench.reports.steps`); the batch walker's sign change of the foot's penetration,
+linear between its RK4 steps.
 """
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 import os
@@ -36,6 +47,8 @@ from bipedbench.scenarios.gait import Gait, JointProgram
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import Ground
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
+
+NAN = float("nan")
 
 SECTION_NAMES = ("h", "phi0", "phi1", "xd", "zd", "phi0d", "phi1d")
 NS = len(SECTION_NAMES)
@@ -57,19 +70,23 @@ class StepResult:
     advance: float  #: m, hip displacement along the ground over the step
     ok: bool  #: finite and not fallen at the end
     status: str = ""
-    steps: int = 0  #: touchdowns of the other foot ahead, inside the step
+    #: rad, |φ0 − φ1|/2 at the other foot's first touchdown ahead inside the step (module
+    #: notes); nan: no such touchdown, or the map does not measure it
+    theta_td: float = NAN
 
 
 class StepMap:
     """The step map of one scenario (gait parameters included) in one engine.
 
     ``engine`` is a registered engine name (``"reference"``, ``"mujoco"``, …) or
-    ``"batch"``. ``dt`` defaults to the scenario's.
+    ``"batch"``. ``dt`` defaults to the scenario's. ``touchdown``: also measure θ at the other
+    foot's touchdown (module notes; it costs a finer recording, or a second partial
+    integration in the reference).
     """
 
     def __init__(self, engine: str, scenario: Scenario, contact: str = "shared",
                  dt: float | None = None, n_per_step: int = 4000,
-                 rtol: float | None = None):
+                 rtol: float | None = None, touchdown: bool = False):
         g = scenario.gait
         r = g.ratio
         if abs(r - round(r)) > 1e-12 or int(round(r)) % 2 != 1:
@@ -80,6 +97,7 @@ class StepMap:
         self.engine, self.scenario, self.contact = engine, scenario, contact
         self.n_per_step = n_per_step
         self.rtol = rtol
+        self.touchdown = touchdown
         self.T = g.T_step
         base_dt = scenario.dt if dt is None else dt
         if engine == "reference":
@@ -144,6 +162,29 @@ class StepMap:
         tx, tz = self.scenario.ground.tangent
         return float(q[X] * tx + q[Z] * tz)
 
+    def feet_along(self, q: np.ndarray) -> np.ndarray:
+        """(2,) m, each foot's position along the ground (legs as labelled in q)."""
+        tx, tz = self.scenario.ground.tangent
+        s = self.scenario.body.foot_offset + q[KNEE0:KNEE0 + 2] + q[ANKLE0:ANKLE0 + 2]
+        phi = q[PHI0:PHI0 + 2]
+        return (q[X] + s * np.sin(phi)) * tx + (q[Z] - s * np.cos(phi)) * tz
+
+    def _theta_at(self, t_on: np.ndarray, q_on: np.ndarray) -> float:
+        """θ at the first of the other foot's touchdowns (times t_on, states q_on (k, NQ)) with
+        that foot ahead of the stance foot; nan if none is."""
+        for t, q in zip(t_on, q_on, strict=True):
+            if 0.0 < t <= self.T + 1e-12:
+                feet = self.feet_along(q)
+                if feet[1] > feet[0]:
+                    return float(abs(q[PHI0] - q[PHI1]) / 2)
+        return NAN
+
+    def with_touchdown(self) -> StepMap:
+        """This map, also measuring θ at touchdown."""
+        mp = copy.copy(self)
+        mp.touchdown = True
+        return mp
+
     # --- the map ---------------------------------------------------------------------------
     def step(self, s: np.ndarray, inputs: np.ndarray | None = None) -> StepResult:
         """One step of the map from s (through the driver, or the batch walker).
@@ -163,35 +204,59 @@ class StepMap:
             program.set_input(0, inputs[2:])
             kw["program"] = program
         q0, qd0 = self.state(s, kw.get("program"))
-        if self.engine == "reference" and self.rtol is not None and inputs is None:
+        if self.engine == "reference" and inputs is None and (
+                self.rtol is not None or self.touchdown):
             return self._step_reference_direct(q0, qd0)
         if "record_dt" in inspect.signature(run).parameters:
-            kw["record_dt"] = self.T  # record t = 0 and t = T only
+            # t = 0 and t = T only, unless the touchdown's angles are wanted
+            kw["record_dt"] = self.dt if self.touchdown else self.T
         rec = run(self.engine, self.scenario, self.contact, dt=self.dt,
                   duration=self.T + self.dt, initial=(q0, qd0), stop_on_fall=False, **kw)
-        if len(rec.t) < 2 or abs(rec.t[-1] - self.T) > 1e-9 * max(1.0, self.T):
-            return StepResult(np.full(NS, np.nan), float("nan"), False, rec.status)
-        q1, qd1 = rec.q[-1], rec.qd[-1]
+        end = int(np.argmin(np.abs(rec.t - self.T))) if len(rec.t) else 0
+        if end < 1 or abs(rec.t[end] - self.T) > 1e-9 * max(1.0, self.T):
+            return StepResult(np.full(NS, np.nan), NAN, False, rec.status)
+        q1, qd1 = rec.q[end], rec.qd[end]
         s1 = swap(self.section(q1, qd1))
         ok = bool(np.all(np.isfinite(s1))) and not fallen(q1, self.scenario.ground)
-        return StepResult(s1, self.along(q1) - self.along(q0), ok, rec.status)
+        theta = NAN
+        if self.touchdown:
+            ev = rec.detail.events
+            t_on = ev[(ev[:, 1] == 1) & (ev[:, 2] > 0), 0]
+            q_on = np.array([[np.interp(t, rec.t, rec.q[:, i]) for i in range(NQ)]
+                             for t in t_on]).reshape(-1, NQ)
+            theta = self._theta_at(t_on, q_on)
+        return StepResult(s1, self.along(q1) - self.along(q0), ok, rec.status, theta)
 
     def _step_reference_direct(self, q0: np.ndarray, qd0: np.ndarray) -> StepResult:
-        """The reference solver at a chosen tolerance, without the driver (same equations)."""
+        """The reference solver at a chosen tolerance (its default without ``rtol``), without
+        the driver (same equations); with ``touchdown``, a second run to the touchdowns."""
         from bipedbench.engines.base import SimSetup
-        from bipedbench.engines.reference import ReferenceEngine
+        from bipedbench.engines.reference import ATOL, RTOL, ReferenceEngine
         sc = self.scenario
-        eng = ReferenceEngine(SimSetup(sc.body, sc.ground, sc.contact, self.contact, self.dt),
-                              rtol=self.rtol, atol=self.rtol * 1e-2)
-        eng.set_state(q0, qd0)
+        setup = SimSetup(sc.body, sc.ground, sc.contact, self.contact, self.dt)
+        rtol, atol = (RTOL, ATOL) if self.rtol is None else (self.rtol, self.rtol * 1e-2)
+
+        def engine() -> ReferenceEngine:
+            eng = ReferenceEngine(setup, rtol=rtol, atol=atol)
+            eng.set_state(q0, qd0)
+            return eng
+
+        eng = engine()
         try:
             q, qd, _, _ = eng.integrate(self.program, np.array([0.0, self.T]))
-        except RuntimeError as err:
-            return StepResult(np.full(NS, np.nan), float("nan"), False, str(err))
+            t_on = np.array([t for t, foot, kind, _ in eng.contact_switches()
+                             if foot == 1 and kind == "on" and 0.0 < t <= self.T])
+            theta = NAN
+            if self.touchdown and len(t_on):
+                t_at = np.concatenate([[0.0], t_on])
+                q_on = engine().integrate(self.program, t_at)[0][1:]
+                theta = self._theta_at(t_on, q_on)
+        except (RuntimeError, ValueError) as err:  # failed, or a non-finite start
+            return StepResult(np.full(NS, np.nan), NAN, False, str(err))
         q1, qd1 = q[-1], qd[-1]
         s1 = swap(self.section(q1, qd1))
         ok = bool(np.all(np.isfinite(s1))) and not fallen(q1, sc.ground)
-        return StepResult(s1, self.along(q1) - self.along(q0), ok, "reference-direct")
+        return StepResult(s1, self.along(q1) - self.along(q0), ok, "reference-direct", theta)
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         return self.step(s).s_next
@@ -219,7 +284,10 @@ class StepMap:
             q, qd = self.with_gait_obj(gaits[j]).state(s) if gaits[j] != self.scenario.gait \
                 else self.state(s)
             Y0[:4, j], Y0[4:, j] = q[:4], qd[:4]
-        Y1 = walker.flow(Y0, self.n_per_step)
+        if self.touchdown:
+            Y1, theta = self._flow_touchdown(walker, Y0)
+        else:
+            Y1, theta = walker.flow(Y0, self.n_per_step), np.full(m, NAN)
         out = []
         tx, tz = self.scenario.ground.tangent
         for j in range(m):
@@ -230,12 +298,38 @@ class StepMap:
             adv = (Y1[0, j] - Y0[0, j]) * tx + (Y1[1, j] - Y0[1, j]) * tz
             ok = bool(np.all(np.isfinite(s1)) and s1[0] > FALL_HIP_HEIGHT
                       and abs(s1[1]) < FALL_LEG_ANGLE and abs(s1[2]) < FALL_LEG_ANGLE)
-            out.append(StepResult(s1, float(adv), ok, "batch"))
+            out.append(StepResult(s1, float(adv), ok, "batch", float(theta[j])))
         return out
+
+    def _flow_touchdown(self, walker, Y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`BatchWalker.flow` over one step, and θ (m,) where leg 1's penetration first
+        turns positive with that foot ahead (linear between the RK4 steps; nan: none)."""
+        h = walker.T / self.n_per_step
+        (nx, nz), (tx, tz) = self.scenario.ground.normal, self.scenario.ground.tangent
+
+        def feet(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            (k, _, _), (a, _, _) = walker.slides(t)
+            d = walker.s0 + k + a  # (2, m)
+            px, pz = y[0] + d * np.sin(y[2:4]), y[1] - d * np.cos(y[2:4])
+            return -(px[1] * nx + pz[1] * nz), px * tx + pz * tz
+
+        y = Y0.copy()
+        theta = np.full(Y0.shape[1], NAN)
+        pen, _ = feet(0.0 * h, y)
+        for j in range(self.n_per_step):
+            y_new, _ = walker.rk4(j * h, y, h)
+            pen_new, along = feet((j + 1) * h, y_new)
+            hit = np.isnan(theta) & (pen <= 0) & (pen_new > 0) & (along[1] > along[0])
+            if hit.any():
+                f = pen[hit] / (pen[hit] - pen_new[hit])
+                dphi = (1 - f) * (y[2, hit] - y[3, hit]) + f * (y_new[2, hit] - y_new[3, hit])
+                theta[hit] = np.abs(dphi) / 2
+            y, pen = y_new, pen_new
+        return y, theta
 
     def with_gait_obj(self, gait: Gait) -> StepMap:
         mp = StepMap(self.engine, replace(self.scenario, gait=gait), self.contact,
-                     self.scenario.dt, self.n_per_step, self.rtol)
+                     self.scenario.dt, self.n_per_step, self.rtol, self.touchdown)
         mp.slide_q_offset, mp.slide_qd_offset = self.slide_q_offset, self.slide_qd_offset
         return mp
 

@@ -2,20 +2,24 @@
 
 :func:`tune` is engine-agnostic. Without a seed it
 
-1. draws candidate gaits in a box around the scenario's (Latin hypercube over v0, v_sw,
-   φ_sw, φ0, T_step, A; ψ and r as the scenario has them) and scores each by its one-step
-   orbit residual |P(s) − s| on the batch walker (a far better predictor of a nearby
+1. draws candidate gaits in a box around the scenario's (Latin hypercube over the initial
+   condition v0, v_sw, φ_sw, φ0 and those of T_step and A that are ``free``; the other fields
+   as the scenario has them) and scores each by its one-step orbit residual |P(s) − s| (and
+   the imposed conditions' errors) on the batch walker (a far better predictor of a nearby
    periodic orbit than steps walked: the orbits are unstable, so a random start walks 3–5
    steps whatever its distance to an orbit);
 2. runs Levenberg–Marquardt shooting from the best seeds with ``free`` gait fields
-   (default T_step and A) on the reference solver at rtol 1e-8 (smooth step map);
+   (default T_step and A) and the conditions ``impose`` puts on quantities of the step
+   (:data:`~bipedbench.tuning.orbit.IMPOSABLE`, e.g. θ at touchdown) on the reference solver
+   at rtol 1e-8 (smooth step map);
 3. solves the square problem (gait fixed) in the target engine to ``tol`` — an unstable
    orbit needs its own engine's orbit to walk;
 4. measures steps before fall from the orbit, and from the orbit pushed by 1e-9 … 1e-3 m/s
    (the relation of steps to start precision), and writes the gait file.
 
 With ``seed`` (a stored gait file, or an :class:`~bipedbench.tuning.orbit.Orbit`) it starts
-at step 3 from that orbit (how the engines are seeded from the reference).
+at step 3 from that orbit (how the engines are seeded from the reference), or at step 2 from
+it when conditions are imposed (a new orbit near the seed's).
 
 Gait file (``<scenario>-<engine>-<contact>.toml`` in the engine's gait folder,
 :func:`engine_gaits_dir`: ``bipedbench/scenarios/data/gaits/`` for the built-ins, the plugin's
@@ -28,7 +32,9 @@ Gait file (``<scenario>-<engine>-<contact>.toml`` in the engine's gait folder,
     [orbit]     residual, multipliers_re, multipliers_im, max_multiplier, stable,
                 steps_before_fall, steps_walked, push_steps (push m/s -> steps), section
                 (7, named by section_names), q0, qd0 (full state at t = 0), engine, dt,
-                contact, advance_m, command, ...
+                contact, advance_m, theta_td_rad (θ at the other foot's touchdown, when
+                measured), free and imposed (name -> {target, achieved}; with imposed
+                conditions), command, ...
 """
 
 from __future__ import annotations
@@ -50,7 +56,7 @@ from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.state import PHI1
-from bipedbench.tuning.orbit import Orbit, residual_batch, solve_orbit
+from bipedbench.tuning.orbit import Orbit, check_imposed, residual_batch, solve_orbit
 from bipedbench.tuning.stepmap import NS, SECTION_NAMES, StepMap, mid_stance_section
 
 #: default contact damping of the tuned gaits: restitution 0 (the paper's Table 1)
@@ -60,6 +66,10 @@ SEED_BOX: dict[str, tuple[float, float]] = {
     "T_step": (0.6, 1.6), "A": (0.01, 0.06),
 }
 PUSHES = (1e-9, 1e-6, 1e-3)
+#: the gait fields an orbit solve may free (the rest of the program; the initial condition
+#: v0, v_sw, φ_sw, φ0 is the section state, solved with every orbit)
+ORBIT_FREE = ("A", "T_step", "psi", "theta", "psi_knee")
+INITIAL_FIELDS = ("v0", "v_sw", "phi_sw", "phi0")
 
 
 @dataclass
@@ -116,9 +126,12 @@ def step_map_resolution(engine: str) -> float:
 # --- seeding ---------------------------------------------------------------------------------
 def seed_search(scenario: Scenario, n: int = 2000, box: dict | None = None, seed: int = 0,
                 free: tuple[str, ...] = ("T_step", "A"), keep: int = 8,
-                n_per_step: int = 2000) -> list[tuple[float, np.ndarray, Gait]]:
-    """Candidates scored by their one-step residual on the batch walker, best first."""
-    box = dict(box or SEED_BOX)
+                n_per_step: int = 2000, impose: dict[str, float] | None = None
+                ) -> list[tuple[float, np.ndarray, Gait]]:
+    """Candidates scored by their one-step residual (the imposed conditions' errors included)
+    on the batch walker, best first. Only the initial condition and the ``free`` fields of
+    the box are drawn; the others keep the scenario's values."""
+    box = {k: v for k, v in (box or SEED_BOX).items() if k in INITIAL_FIELDS or k in free}
     rng = np.random.default_rng(seed)
     keys = list(box)
     u = (np.argsort(rng.random((len(keys), n)), axis=1).T + rng.random((n, len(keys)))) / n
@@ -126,13 +139,14 @@ def seed_search(scenario: Scenario, n: int = 2000, box: dict | None = None, seed
             for i in range(n)]
     gaits = [replace(scenario.gait, **r) for r in rows]
     S = np.array([mid_stance_section(scenario, g) for g in gaits])
-    mp = StepMap("batch", scenario, n_per_step=n_per_step)
+    mp = StepMap("batch", scenario, n_per_step=n_per_step,
+                 touchdown="theta_td" in (impose or {}))
     Z = np.hstack([S, [[getattr(g, k) for k in free] for g in gaits]])
     errs = np.full(n, np.inf)
     for i in range(0, n, 250):
-        R, adv, ok = residual_batch(mp, Z[i:i + 250], free)
-        e = np.linalg.norm(R, axis=1)
-        errs[i:i + 250] = np.where(ok & (adv > 0.1), e, np.inf)
+        F, qty, ok = residual_batch(mp, Z[i:i + 250], free, impose=impose)
+        e = np.linalg.norm(F, axis=1)
+        errs[i:i + 250] = np.where(ok & (qty["advance"] > 0.1), e, np.inf)
     order = np.argsort(errs)[:keep]
     return [(float(errs[i]), S[i], gaits[i]) for i in order if math.isfinite(errs[i])]
 
@@ -169,7 +183,9 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
          restitution_zero: bool = True, rng_seed: int = 0, verbose: bool = True,
          command: str | None = None, max_iter: int = 20,
          contact_overrides: dict[str, Any] | None = None,
-         engine_free: tuple[str, ...] = ()) -> TuneResult:
+         engine_free: tuple[str, ...] = (), impose: dict[str, float] | None = None,
+         gait_overrides: dict[str, Any] | None = None,
+         workers: int | None = None) -> TuneResult:
     """Search, then refine to a periodic orbit in ``engine``, then write the gait file.
 
     ``scenario``: a Scenario (its ground, knee program, ψ and r are kept). ``seed_gait``
@@ -184,7 +200,16 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     ``engine_free`` (e.g. ``("T_step",)``): gait fields left free in step 3 too, at the
     scenario's number of steps per period (dt = T_step / N follows T_step, so the time grid
     slides continuously past the touchdown) instead of trying several N with the gait fixed.
+    ``impose`` (e.g. ``{"theta_td": 0.32}``): conditions on quantities of one step
+    (:data:`~bipedbench.tuning.orbit.IMPOSABLE`) solved for in step 2 (with a ``seed`` too),
+    one free field each; a field held at a value is a field not in ``free``. The gait is fixed
+    in step 3, so there they hold to the difference between the maps; the file records the
+    targets and the values achieved on the final orbit. ``gait_overrides``: gait fields set on
+    the seed's gait before step 2 (with ``impose`` and a ``seed`` only). ``workers``: processes
+    of the Jacobians (default: all cores).
     """
+    impose = dict(impose or {})
+    check_imposed(impose, free)
     log: list[str] = []
 
     def say(msg: str) -> None:
@@ -208,19 +233,33 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         if contact_overrides:
             scenario = replace(scenario, contact=replace(scenario.contact, **contact_overrides))
             say(f"contact overrides {contact_overrides}")
+        if gait_overrides:
+            if not impose:
+                raise ValueError("gait_overrides need imposed conditions (a seed is an orbit)")
+            scenario = replace(scenario, gait=replace(scenario.gait, **gait_overrides))
+            say(f"gait overrides {gait_overrides}")
+        if impose:
+            mp = StepMap("reference", scenario, contact, rtol=1e-8)
+            orbit = solve_orbit(mp, orbit.s, free=free, tol=1e-9, max_iter=30, impose=impose,
+                                workers=workers)
+            say(f"  LM from the seed, free {free}, imposed {impose}: residual "
+                f"{orbit.residual:.2e}, achieved {orbit.achieved()}")
+            scenario = replace(scenario, gait=orbit.gait)
     else:
         if contact_overrides:
             scenario = replace(scenario, contact=replace(scenario.contact, **contact_overrides))
         base = scenario if seed_gait is None else replace(scenario, gait=seed_gait)
-        cands = seed_search(base, n_candidates, seed=rng_seed, free=free, keep=n_seeds)
+        cands = seed_search(base, n_candidates, seed=rng_seed, free=free, keep=n_seeds,
+                            impose=impose)
         say(f"seed search: {n_candidates} candidates, best one-step residuals "
             f"{[round(c[0], 3) for c in cands]}")
         best: Orbit | None = None
         for err, s0, g in cands:
             mp = StepMap("reference", replace(base, gait=g), contact, rtol=1e-8)
-            o = solve_orbit(mp, s0, free=free, tol=1e-9, max_iter=30)
+            o = solve_orbit(mp, s0, free=free, tol=1e-9, max_iter=30, impose=impose,
+                            workers=workers)
             say(f"  LM from seed {err:.3f}: residual {o.residual:.2e}, step {o.advance:.3f} m, "
-                f"max|mult| {o.max_multiplier:.3f}")
+                f"θ_td {o.theta_td:.4f} rad, max|mult| {o.max_multiplier:.3f}")
             if best is None or o.residual < best.residual:
                 best = o
             if o.converged:
@@ -244,7 +283,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     if engine_free:
         # slides started where the engine has them in a continuous walk (StepMap notes)
         mp0 = StepMap(engine, scenario, contact).calibrate_slides(orbit.s)
-        o = solve_orbit(mp0, orbit.s, free=tuple(engine_free), tol=tol, max_iter=max_iter, h=h)
+        o = solve_orbit(mp0, orbit.s, free=tuple(engine_free), tol=tol, max_iter=max_iter, h=h,
+                        workers=workers)
         scenario = replace(scenario, gait=o.gait)
         mp = mp0.with_gait_obj(o.gait)  # dt = T_step / round(T_step / scenario.dt)
         say(f"{engine}: free {tuple(engine_free)}, dt = T_step/{round(mp.T / mp.dt)}: residual "
@@ -258,7 +298,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         s_start = orbit.s if final is None else final.s
         if engine != "reference":  # slides started where the walk has them (StepMap notes)
             mp_k.calibrate_slides(s_start)
-        o = solve_orbit(mp_k, s_start, free=(), tol=tol, max_iter=max_iter, h=h)
+        o = solve_orbit(mp_k, s_start, free=(), tol=tol, max_iter=max_iter, h=h,
+                        workers=workers)
         if engine != "reference":
             say(f"{engine}: dt = T_step/{n0 + k}: residual {o.residual:.1e}")
         if final is None or o.residual < final.residual:
@@ -266,8 +307,14 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         if o.converged:
             break
     assert final is not None
+    # the step's quantities on the final orbit (θ at touchdown measured once)
+    at = mp.with_touchdown().step(final.s)
+    final = replace(final, advance=at.advance, theta_td=at.theta_td, imposed=impose,
+                    free=tuple(free) if impose else final.free)
     say(f"{engine}: orbit residual {final.residual:.2e} in {final.iterations} iterations, "
-        f"multipliers |.| {np.round(np.abs(final.multipliers[:3]), 4)}")
+        f"multipliers |.| {np.round(np.abs(final.multipliers[:3]), 4)}, step "
+        f"{final.advance:.4f} m, θ_td {final.theta_td:.4f} rad"
+        + (f", imposed {impose} achieved {final.achieved()}" if impose else ""))
     # open loop: a seed file's [control] was designed on the seed engine's orbit
     scen_final = replace(scenario, gait=gait_from_section(mp, final.s, final.gait), control=Control())
     q0, qd0 = mp.state(final.s)
@@ -305,6 +352,8 @@ def _toml_safe(v: Any) -> Any:
         return v
     if isinstance(v, (list, tuple, np.ndarray)):
         return [_toml_safe(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _toml_safe(x) for k, x in v.items()}
     raise TypeError(f"cannot write {type(v)} to TOML")
 
 
@@ -333,6 +382,10 @@ def write_gait(res: TuneResult, path: str | Path) -> Path:
         "push_mps": [float(k) for k in res.push_steps],
         "push_steps": [int(v) for v in res.push_steps.values()],
         "advance_m": o.advance,
+        **({"theta_td_rad": o.theta_td} if math.isfinite(o.theta_td) else {}),
+        **({"free": list(o.free), "imposed": {k: {"target": v, "achieved": o.quantity(k)}
+                                               for k, v in o.imposed.items()}}
+           if o.imposed else {}),
         "section_names": list(SECTION_NAMES), "section": [float(x) for x in o.s],
         "q0": [float(x) for x in q0], "qd0": [float(x) for x in qd0],
         "command": res.command,
@@ -343,6 +396,17 @@ def write_gait(res: TuneResult, path: str | Path) -> Path:
                 f"regenerate: {res.command}"]
     path.write_text(gait_toml(tables, comments), encoding="utf-8")
     return path
+
+
+def scenario_of(path: str | Path) -> str:
+    """The built-in scenario a gait file ``<scenario>-<name…>.toml`` belongs to: the longest
+    dash-separated prefix of its name that is one (``level-hc-mujoco-shared`` → ``level-hc``),
+    else the first part (which :func:`load_gait` then reports as unknown)."""
+    from bipedbench.scenarios.scenario import builtin_names
+
+    parts, known = Path(path).stem.split("-"), set(builtin_names())
+    return next(("-".join(parts[:k]) for k in range(len(parts), 0, -1)
+                 if "-".join(parts[:k]) in known), parts[0])
 
 
 def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scenario, dict]:
@@ -359,7 +423,7 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
     path = Path(path)
     data = read_gait_file(path)
     if scenario is None:
-        scenario = load_scenario(path.stem.split("-")[0])
+        scenario = load_scenario(scenario_of(path))
     contact = data.get("contact", {})
     try:
         scen = replace(scenario, gait=build(Gait, data["gait"], "gait"),
@@ -376,15 +440,17 @@ def stored_orbit(scenario: Scenario, orbit: dict) -> Orbit:
     """A gait file's ``[orbit]`` table (from :func:`load_gait`) as an :class:`Orbit` for
     ``scenario``'s gait; the Jacobian is not stored (identity)."""
     mult = np.array(orbit.get("multipliers_re", [])) + 1j * np.array(orbit.get("multipliers_im", []))
+    imposed = {k: float(v["target"]) for k, v in orbit.get("imposed", {}).items()}
     return Orbit(s=np.array(orbit["section"]), gait=scenario.gait, residual=orbit["residual"],
                  multipliers=mult, jacobian=np.eye(NS), advance=orbit.get("advance_m", 0.0),
                  converged=bool(orbit.get("converged", True)), iterations=0,
-                 engine=orbit["engine"])
+                 engine=orbit["engine"], free=tuple(orbit.get("free", ())),
+                 theta_td=float(orbit.get("theta_td_rad", math.nan)), imposed=imposed)
 
 
-__all__ = ["RESTITUTION_ZERO_C", "TuneResult", "engine_gaits_dir", "gait_path", "gait_toml",
-           "gaits_dir", "load_gait", "seed_search", "step_map_resolution", "stored_orbit", "tune",
-           "walk_from", "write_gait"]
+__all__ = ["INITIAL_FIELDS", "ORBIT_FREE", "RESTITUTION_ZERO_C", "TuneResult", "engine_gaits_dir",
+           "gait_path", "gait_toml", "gaits_dir", "load_gait", "seed_search", "step_map_resolution",
+           "scenario_of", "stored_orbit", "tune", "walk_from", "write_gait"]
 
 
 def _main_args(args: list[str]) -> dict[str, Any]:
