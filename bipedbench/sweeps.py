@@ -2,14 +2,13 @@
 
 * ``step-length`` (Fig. 4): the step length θ (half the inter-leg angle at touchdown) is set
   by the clock: the swing foot lands when the kick-and-sink program makes it longest, T_step/3
-  after mid-stance, and the step length is about v·T_step. So the tuned level gait is run
-  from mid-stance with T_step, v0 and v_sw all scaled by 0.8× … 1.3×, which spans
-  θ ≈ 0.18–0.39 rad, and each first touchdown is classified by the
+  after mid-stance, and the step length is about v·T_step. So a tuned level gait (the
+  reference's, or ``gait=FILE``) is run from mid-stance with T_step, v0 and v_sw all scaled by
+  0.8× … 1.3×, which spans θ ≈ 0.18–0.39 rad, and each first touchdown is classified by the
   swing leg's angular velocity at that instant relative to its largest forward value in the
   swing: still swinging forward (ratio > 0.25) = **scuffing** (it touched down before the
   swing's end), already swinging back (ratio < −0.05) = **flip-back**, otherwise **normal**
-  (touchdown at the swing's end). (The basic motion cannot drive this sweep: it finds a
-  symmetric landing only near θ = 0.32 rad.)
+  (touchdown at the swing's end).
 * ``slope`` (Fig. 7): α from −0.2 to 0.2 rad at θ = 0.27 rad with the knee program on: the
   basic motion's nominal A and T_step against α (the paper computed Fig. 7 from the basic
   movement), beside the tuned values: the reference's slope orbit continued in α by

@@ -38,7 +38,7 @@ def test_slope_family_is_a_family_of_orbits_across_the_sweep():
     assert family is not None, "no stored slope family"
     rows = [r for r in family["rows"] if r["converged"]]
     slopes = [r["slope"] for r in rows]
-    # it ends near α = 0.1 rad, at a fold of A(α) (module notes)
+    # it passes a fold of A(α) at α = 0.0949 rad and ends there (module notes)
     assert max(slopes) >= 0.2 and min(slopes) <= 0.1 and len(rows) >= 6
     assert all(r["residual"] < 1e-8 for r in rows)
     assert all(abs(r["advance_m"] - family["step_length_m"]) < 1e-6 for r in rows)
