@@ -364,6 +364,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return 0 if not failed else 1
 
 
+def _builtin_scenarios() -> list[str]:
+    from bipedbench.scenarios.scenario import builtin_names
+
+    return builtin_names()
+
+
 def cmd_check_engine(args: argparse.Namespace) -> int:
     from bipedbench.conformance import check_engine
     from bipedbench.engines.registry import get_engine
@@ -456,7 +462,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("control", help="design step-to-step feedback for a stored gait, check it "
                                        "by walking, store it")
     _engine_arg(p)
-    p.add_argument("--scenario", default="level", choices=("level", "slope"))
+    p.add_argument("--scenario", default="level", choices=_builtin_scenarios(),
+                   help="a built-in scenario with stored gaits")
     _contact_arg(p)
     p.add_argument("--duration", type=_positive_float("--duration"), default=120.0,
                    help="s, length of each check walk (default 120)")

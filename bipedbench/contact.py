@@ -57,15 +57,16 @@ def normal_terms(params: ContactParams) -> tuple[float, float, float]:
 def hunt_crossley_restitution(dv: float) -> float:
     """Restitution of a free point mass under Hunt–Crossley at d·v_in = ``dv`` (v_in m/s, d
     s/m): e = −x1/x0 with x1 − ln(1 + x1) = x0 − ln(1 + x0), x0 = dv, x1 ∈ (−1, 0); ≈ 1/dv
-    for dv ≫ 1, independent of k and the mass."""
+    for dv ≫ 1, independent of k and the mass. Solved for y = ln(1 + x1) ∈ (−x0 − 1, 0), where
+    e^y − 1 − y falls monotonically to 0, so that x1 near −1 keeps its precision."""
     if dv <= 0.0:
         return 1.0
     rhs = dv - math.log1p(dv)
-    lo, hi = -1.0 + 1e-300, 0.0  # x1 − ln(1 + x1) falls from +∞ to 0 on (−1, 0)
+    lo, hi = -rhs - 1.0, 0.0  # e^y − 1 − y > rhs at lo, 0 at hi
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if mid - math.log1p(mid) > rhs else (lo, mid)
-    return -0.5 * (lo + hi) / dv
+        lo, hi = (mid, hi) if math.expm1(mid) - mid > rhs else (lo, mid)
+    return -math.expm1(0.5 * (lo + hi)) / dv
 
 
 def tangential_masses(q, spec: BipedSpec, ground: Ground) -> tuple[float, float]:

@@ -60,6 +60,8 @@ def test_hunt_crossley_restitution_is_its_closed_form(d):
     """Independent of k and the mass: 0.100 at d·v = 10, 0.050 at 20 (the default d at 0.2 m/s)."""
     assert drop(replace(HC, d=d), 0.2) == pytest.approx(hc_restitution(d * 0.2), abs=1e-6)
     assert hc_restitution(20.0) == pytest.approx(0.05, abs=1e-4)
+    for dv in (40.0, 1e3, 1e6):  # x1 within rounding of −1: e = 1/dv
+        assert hc_restitution(dv) == pytest.approx(1.0 / dv, rel=1e-6)
 
 
 def test_kelvin_voigt_restitution_is_independent_of_the_speed():
