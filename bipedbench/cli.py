@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from bipedbench import argtypes as at
 from bipedbench.engines.base import CONTACT_MODES
 from bipedbench.errors import BipedbenchError, SpecError
+from bipedbench.scenarios import DEFAULT_SCENARIOS
 
 if TYPE_CHECKING:
     from bipedbench.scenarios.scenario import Scenario
@@ -485,8 +486,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="run every engine on the scenarios and tabulate")
     p.add_argument("--engines", type=at.engine_list("--engines"), default=None,
                    help="comma-separated (default: all available)")
-    p.add_argument("--scenarios", type=at.name_list("--scenarios"), default="level,slope",
-                   help="comma-separated built-in names or TOML paths (default: %(default)s)")
+    p.add_argument("--scenarios", type=at.name_list("--scenarios"), default=DEFAULT_SCENARIOS,
+                   help="comma-separated built-in names or TOML paths (default: %(default)s; "
+                        "level-hc runs with the shared law only)")
     _contacts_arg(p)
     _time_args(p, dt=False)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

@@ -28,6 +28,7 @@ from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
 from bipedbench.reports.stability import section as stability_section
 from bipedbench.reports.steps import DIVERGENCE_TOL, STEP_COLUMNS, divergence_step
+from bipedbench.scenarios import DEFAULT_SCENARIOS
 from bipedbench.scenarios.scenario import (
     Scenario,
     check_unique_names,
@@ -237,7 +238,7 @@ def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def compare(
-    engines: str | None = None, scenarios: str = "level,slope", contacts: str = "shared,native",
+    engines: str | None = None, scenarios: str = DEFAULT_SCENARIOS, contacts: str = "shared,native",
     out: Path = Path("reports"), duration: float | None = None, overrides: list[str] | None = None,
     workers: int | None = None, csv: bool = False, force: bool = False,
     timeout: float | None = 900.0, executor: str = "local", scheduler: str | None = None,
@@ -257,10 +258,10 @@ def compare(
         if c not in CONTACT_MODES:
             raise SpecError("--contact", c, f"must be among {', '.join(CONTACT_MODES)}")
     # the reference has the shared law only: it is the yardstick, not a native-contact engine
+    scens = {s: load_scenario(s, overrides) for s in scen_names}  # every input checked first
     jobs = [(e, s, c) for s in scen_names for e in runnable for c in modes
-            if not (e == "reference" and c != "shared")]
-    for s in scen_names:
-        load_scenario(s, overrides)  # validate every input before anything runs
+            if not (e == "reference" and c != "shared")
+            and (c == "shared" or scens[s].native_contact)]
     check_unique_names(scen_names, overrides)  # one trial name per scenario
     for e, s, c in jobs:
         resolve_scenario(s, overrides, e, c, gait)  # and every gait file it will use

@@ -13,6 +13,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from bipedbench.reports.metrics import analyze
@@ -102,3 +103,18 @@ def test_touchdown_force_starts_below_a_tenth_of_body_weight(engine):
         firsts += [rec.grf[i, foot, 1] / bw for i in np.flatnonzero(on[1:] & ~on[:-1]) + 1]
     assert len(firsts) >= 3, firsts
     assert max(firsts) < 0.1, firsts
+
+
+def test_the_comparison_runs_it_with_the_shared_law_only(tmp_path):
+    from bipedbench.compare import compare
+    from bipedbench.scenarios import DEFAULT_SCENARIOS
+
+    assert SCENARIO in DEFAULT_SCENARIOS.split(",")
+    assert load_scenario(SCENARIO).native_contact is False
+    assert compare(engines="reference,mujoco", scenarios=f"level,{SCENARIO}",
+                   contacts="shared,native", out=tmp_path, duration=0.3, workers=1, csv=True) == 0
+    rows = pd.read_csv(tmp_path / "results.csv")
+    trials = set(zip(rows.engine, rows.scenario, rows.contact, strict=True))
+    assert trials == {("reference", "level", "shared"), ("mujoco", "level", "shared"),
+                      ("mujoco", "level", "native"), ("reference", SCENARIO, "shared"),
+                      ("mujoco", SCENARIO, "shared")}

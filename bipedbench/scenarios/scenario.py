@@ -63,6 +63,9 @@ class Scenario:
     initial: Initial = field(default_factory=Initial)
     push: float = num(0.0, within(-1.0, 1.0, "m/s"), "m/s, added to the hip's horizontal velocity at t = 0")
     control: Control = field(default_factory=Control)
+    #: whether the default comparison also runs it with each engine's native contact (false for a
+    #: study of the shared law that most native contacts cannot express)
+    native_contact: bool = True
     gait_source: str = "scenario"  #: where the gait came from (a tuned gait file, or the scenario)
     #: one line when the engine runs a gait tuned in another engine (none of its own stored)
     gait_warning: str = ""
