@@ -336,17 +336,21 @@ def run_check(cls: type, check: str, mode: str) -> list[CheckResult]:
                             f"{type(err).__name__}: {err}") for n in names]
 
 
+def suite_cases(contacts: tuple[str, ...]) -> list[tuple[str, str]]:
+    """The (check, contact mode) pairs the suite runs for ``contacts`` ("off" checks always)."""
+    return [(check, mode) for check, (_, modes, _) in CHECKS.items() for mode in modes
+            if mode in contacts or mode == "off"]
+
+
 def run_suite(cls: type, contacts: tuple[str, ...] = ("shared", "native"),
               on_result=None) -> list[CheckResult]:
     """Every check of the suite on ``cls``; ``on_result(result)`` is called as each one ends."""
     out: list[CheckResult] = []
-    for check, (_, modes, _) in CHECKS.items():
-        for mode in modes:
-            if mode in contacts or mode == "off":
-                for result in run_check(cls, check, mode):
-                    out.append(result)
-                    if on_result is not None:
-                        on_result(result)
+    for check, mode in suite_cases(contacts):
+        for result in run_check(cls, check, mode):
+            out.append(result)
+            if on_result is not None:
+                on_result(result)
     return out
 
 
@@ -382,8 +386,7 @@ def check_engine(name: str, contacts: str = "shared,native", as_json: bool = Fal
         print(f"conformance of {cls.name} ({cls.engine_version()}), {law}{hc}, {friction} friction")
         print(TABLE_HEADER, flush=True)
     modes = tuple(contacts.split(","))
-    total = sum(len(_RESULT_NAMES.get(check, (check,))) for check, (_, ms, _) in CHECKS.items()
-                for m in ms if m in modes or m == "off")
+    total = sum(len(_RESULT_NAMES.get(check, (check,))) for check, _ in suite_cases(modes))
     with tqdm(total=total, desc=f"check-engine {cls.name}", unit="check", leave=False,
               disable=as_json) as bar:
         def show(r: CheckResult) -> None:
