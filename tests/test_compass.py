@@ -9,19 +9,17 @@ import numpy as np
 import pytest
 
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.validation.compass import (
-    ALPHA,
-    TOLERANCE,
+from bipedbench.validation.compass import TOLERANCE, scenario_at
+from bipedbench.validation.compass_map import (
     TOUCH_DEPTH,
     EngineCompassMap,
-    RigidCompass,
-    compass_report_section,
     expand_section,
     find_engine_cycle,
     reduce_section,
-    scenario_at,
     seed_section,
 )
+from bipedbench.validation.compass_report import compass_report_section
+from bipedbench.validation.rigid_compass import ALPHA, RigidCompass
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +158,8 @@ def test_report_section_shape():
              "impact_duration": 0.004, "multipliers": [(0.1, 0.2)], "max_multiplier": 0.22,
              "residual": 1e-4, "converged": True, "pass": True, "status": "ok"}]
     sec = compass_report_section(rows)
-    assert set(sec) == {"id", "title", "note", "header", "rows"}
+    assert set(sec) == {"id", "title", "note", "header", "rows", "tables", "figure"}
+    assert sec["tables"] == [] and sec["figure"] is None  # no doubling rows
     assert all(len(r) == len(sec["header"]) for r in sec["rows"])
     assert "Goswami" in sec["note"]
 
@@ -243,10 +242,152 @@ def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
 def test_rigid_period_doubling_slope():
     """The published walker's period-one gait doubles where a multiplier passes −1: just
     below that slope the margin is positive, just above it negative."""
-    from bipedbench.validation.compass import flip_margin, period_doubling_slope
+    from bipedbench.validation.rigid_compass import flip_margin, period_doubling_slope
 
     deg, cyc = period_doubling_slope(tol_deg=1e-4)
     assert 4.25 < deg < 4.5
-    assert flip_margin(cyc) == pytest.approx(0.0, abs=1e-3)
+    assert flip_margin(cyc.multipliers) == pytest.approx(0.0, abs=1e-3)
     above = RigidCompass.published(-math.radians(deg + 0.01)).limit_cycle(cyc.x)
-    assert flip_margin(above) < 0 < flip_margin(cyc)
+    assert flip_margin(above.multipliers) < 0 < flip_margin(cyc.multipliers)
+
+
+def test_rigid_period_two_cycle_beyond_the_doubling():
+    """Past the doubling the two-step map has a stable fixed point whose impacts alternate
+    around the (now unstable) period-one cycle; one step maps it onto its other half."""
+    from bipedbench.validation.compass_doubling import RigidBranch, alpha
+
+    deg = 4.49  # 0.1° past the published model's doubling
+    branch = RigidBranch(RigidCompass.published)
+    c1, c2 = branch.at(deg), branch.period_two(deg)
+    lo, hi = sorted(c2.thetas)
+    assert c2.residual < 1e-10 and hi - lo > 0.01
+    assert lo < c1.theta < hi and c2.max_multiplier < 1 < c1.max_multiplier
+    x_half = RigidCompass.published(alpha(deg)).step(c2.x)[0]
+    swapped = RigidCompass.published(alpha(deg)).limit_cycle(x_half, steps=2)
+    assert swapped.thetas == pytest.approx(c2.thetas[::-1], abs=1e-9)
+
+
+@pytest.mark.slow
+def test_rigid_route():
+    """The rigid piece's route: the branch stable before the doubling and unstable after it,
+    a period-two cycle at every slope listed past it."""
+    from bipedbench.validation.compass_doubling import rigid_route
+
+    route = rigid_route()
+    assert 4.25 < route["slope_deg"] < 4.5
+    assert all((p["slope_deg"] < route["slope_deg"]) == (p["margin"] > 0) for p in route["branch"])
+    assert all(abs(p["thetas"][0] - p["thetas"][1]) > 1e-3 for p in route["period_two"])
+
+
+def test_engine_route_brackets_and_interpolates_the_flip(monkeypatch):
+    """The engines' route on an analytic stand-in (a complex pair below 4.1°, then a real
+    multiplier −0.9 − x − 3x², x = slope − 4.1°): it bisects across the complex pair, takes
+    false-position steps, and finds where the multiplier is −1; without a crossing it fails."""
+    from bipedbench.validation import compass_doubling as cd
+    from bipedbench.validation.compass_map import EngineCycle
+
+    base = scenario_at(load_scenario("compass-gait").contact.k)
+    cycle = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
+
+    class OneCycle:  # the rigid seeds: the 3° cycle at every slope
+        model = None
+
+        def at(self, deg):
+            return cycle
+
+        def period_two(self, deg):
+            return cycle
+
+    monkeypatch.setattr(cd, "RigidBranch", lambda model: OneCycle())
+    monkeypatch.setattr(cd, "period_doubling_slope", lambda **kw: (4.4, cycle))
+    doubles = True
+
+    def stand_in(engine, scen, s0, steps=1, **_):
+        x = -math.degrees(scen.ground.slope) - 4.1
+        ms = ([complex(-0.5, 0.3), complex(-0.5, -0.3)] if x < 0 or not doubles
+              else [complex(-0.9 - x - 3 * x * x), complex(-0.2)])
+        thetas = [0.3] if steps == 1 else [0.29, 0.31]
+        return EngineCycle(engine, scen.contact.k, True, 1e-12, list(s0), 0.74, thetas[0],
+                           (0.0, 0.0), (0.0, 0.0), 0.0, 0.5, [(m.real, m.imag) for m in ms],
+                           max(abs(m) for m in ms), 1, 1, 0.0, thetas=thetas)
+
+    monkeypatch.setattr(cd, "find_engine_cycle", stand_in)
+    row = cd.engine_route("analytic", base)
+    x = (math.sqrt(1 + 12 * 0.1) - 1) / 6  # −0.9 − x − 3x² = −1
+    assert row["status"] == "ok", row["reason"]
+    assert row["slope_deg"] == pytest.approx(4.1 + x, abs=1e-3)
+    slopes = [p["slope_deg"] for p in row["points"]]
+    assert slopes[:3] == [3.0, 3.5, 4.0] and {4.125, 4.25, 4.5} <= set(slopes)
+    assert len(slopes) <= 4 + 2 + cd.REFINE
+    assert row["period_two"]["slope_deg"] == pytest.approx(4.1 + x + cd.BEYOND_DEG, abs=1e-3)
+    assert row["period_two"]["converged"]
+    doubles = False
+    row = cd.engine_route("analytic", base)
+    assert row["status"] == "failed" and "no period doubling" in row["reason"]
+
+
+@pytest.mark.slow
+def test_engine_route_locates_the_doubling_of_a_rigid_stand_in(monkeypatch):
+    """The engines' route (continuation, bracketing, false position, period-two seeding) run
+    on the spec's rigid model standing in for an engine finds that model's doubling slope."""
+    from bipedbench.validation import compass_doubling as cd
+    from bipedbench.validation.compass_map import EngineCycle
+
+    base = scenario_at(load_scenario("compass-gait").contact.k)
+    branch = cd.RigidBranch(lambda a: RigidCompass.from_spec(base.body, a))
+
+    def stand_in(engine, scen, s0, steps=1, **_):
+        deg = round(-math.degrees(scen.ground.slope), 12)
+        c = branch.at(deg) if steps == 1 else branch.period_two(deg)
+        return EngineCycle(engine, scen.contact.k, True, c.residual, list(seed_section(c, scen)),
+                           c.period, c.theta, (0.0, 0.0), (0.0, 0.0), 0.0, c.step_length,
+                           [(m.real, m.imag) for m in c.multipliers], c.max_multiplier,
+                           c.iterations, 1, 0.0, thetas=list(c.thetas))
+
+    found = []
+    real = cd.period_doubling_slope
+    monkeypatch.setattr(cd, "find_engine_cycle", stand_in)
+    monkeypatch.setattr(cd, "RigidBranch", lambda model: branch)  # one set of rigid cycles
+    monkeypatch.setattr(cd, "period_doubling_slope",
+                        lambda **kw: found.append(real(**kw)) or found[-1])
+    row = cd.engine_route("rigid stand-in", base)
+    [(expected, _)] = found  # the route's own bisection of the spec's rigid model (to 1e-4°)
+    assert row["status"] == "ok", row["reason"]
+    assert row["slope_deg"] == pytest.approx(expected, abs=2e-3)
+    slopes = [p["slope_deg"] for p in row["points"]]
+    assert slopes[:3] == [3.0, 3.5, 4.0] and 4.5 in slopes
+    two = row["period_two"]
+    assert two["converged"] and two["slope_deg"] == pytest.approx(expected + cd.BEYOND_DEG, abs=2e-3)
+    assert abs(two["thetas"][0] - two["thetas"][1]) > 0.01
+
+
+def test_report_has_the_doubling_table_and_bifurcation_figure():
+    """Doubling rows add a table (Δ slope against the published model's) and a JSON figure."""
+    import json
+
+    from bipedbench.validation.compass import RIGID, _judge_doubling
+
+    ref = 4.4
+    rigid = {"engine": RIGID, "k": 1e6, "kind": "doubling", "status": "ok", "slope_deg": ref,
+             "spec_slope_deg": ref, "branch": [{"slope_deg": d, "theta": 0.27 + 0.02 * (d - 3),
+                                                "margin": (ref - d) / 2} for d in (3, 4, 5)],
+             "period_two": [{"slope_deg": ref + 0.1, "thetas": [0.30, 0.32], "max_multiplier": 0.6}]}
+    engine = {"engine": "mujoco", "k": 1e6, "kind": "doubling", "status": "ok", "reason": "",
+              "slope_deg": 1.01 * ref,
+              "points": [{"slope_deg": 3.0, "theta": 0.27, "margin": 1.0},
+                         {"slope_deg": 4.5, "theta": 0.31, "margin": -0.1}],
+              "period_two": {"slope_deg": ref + 0.1, "thetas": [0.30, 0.32], "converged": True,
+                             "max_multiplier": 0.6}}
+    far = {**engine, "engine": "dart", "slope_deg": 0.95 * ref}
+    rows = [rigid, _judge_doubling(engine, ref), _judge_doubling(far, ref)]
+    assert rows[1]["pass"] and not rows[2]["pass"]
+    sec = compass_report_section(rows)
+    (table,) = sec["tables"]
+    assert [r[0] for r in table["rows"]][2:] == ["mujoco", "dart"]
+    assert [r[2] for r in table["rows"]][2:] == ["+1.00 %", "-5.00 %"]
+    assert table["rows"][2][-1] == "within 2 %" and table["rows"][3][-1].startswith("off by")
+    fig = json.loads(json.dumps(sec["figure"], allow_nan=False))
+    names = [t["name"] for t in fig["data"]]
+    assert "rigid model, period two" in names and "mujoco, period two" in names
+    stable, unstable = fig["data"][:2]
+    assert stable["x"] == [3, 4] and unstable["x"] == [5]

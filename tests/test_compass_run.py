@@ -6,8 +6,9 @@ import pytest
 
 from bipedbench.scenarios.scenario import resolve_scenario
 from bipedbench.trial import run_trial
-from bipedbench.validation.compass import RigidCompass, available_engines
+from bipedbench.validation.compass import available_engines
 from bipedbench.validation.compass_run import FIELDS, run_fields
+from bipedbench.validation.rigid_compass import RigidCompass
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """The compass gait's own fields of a recorded run (``bipedbench run --scenario compass-gait``).
 
 Every heel strike of a steady step (:mod:`bipedbench.reports.steps`) is measured as
-:class:`bipedbench.validation.compass.EngineCompassMap` measures it on its section: the impact
+:class:`bipedbench.validation.compass_map.EngineCompassMap` measures it on its section: the impact
 ends when the landing foot's ground-normal velocity has decayed to ``IMPACT_END`` of its value
 at touchdown, and the leg rates there are the post-impact rates (trailing leg, landing leg),
 linear between the recording's samples. The fields are medians over the steady steps with
@@ -18,7 +18,7 @@ import numpy as np
 from bipedbench.reports.metrics import analyze
 from bipedbench.scenarios.driver import Recording
 from bipedbench.state import ANKLE0, KNEE0, PHI0, X, Z
-from bipedbench.validation.compass import IMPACT_END
+from bipedbench.validation.compass_map import IMPACT_END
 
 #: field -> index in the per-impact tuple of :func:`impact_measures`
 FIELDS = {"post_impact_phid_trailing_rad_s": 0, "post_impact_phid_landing_rad_s": 1,
