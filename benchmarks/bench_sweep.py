@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bipedbench.bench import SWEEP_DURATION, bench_sweep
+from bipedbench.bench_sweep import SWEEP_DURATION, bench_sweep
 
 
 def main() -> int:

@@ -25,9 +25,10 @@ import numpy as np
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import load_scenario
 from bipedbench.state import KNEE0
+from bipedbench.tuning.gait_file import gait_path, gaits_dir, load_gait, stored_orbit
 from bipedbench.tuning.orbit import solve_orbit
 from bipedbench.tuning.stepmap import NS, StepMap, swap
-from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait, stored_orbit, tune
+from bipedbench.tuning.tune import tune
 
 
 def _stored(scenario: str, engine: str, contact: str):

@@ -15,9 +15,9 @@ import json
 import time
 from dataclasses import replace
 
+from bipedbench.tuning.gait_file import gaits_dir, load_gait, stored_orbit
 from bipedbench.tuning.orbit import solve_orbit
 from bipedbench.tuning.stepmap import StepMap
-from bipedbench.tuning.tune import gaits_dir, load_gait, stored_orbit
 
 STEP, THETA_MAX, THETA_MIN = 0.01, 0.40, 0.20  #: rad
 

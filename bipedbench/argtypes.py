@@ -173,8 +173,8 @@ def gait_file(name: str, seed: bool = False) -> Callable[[str], str]:
     residual and engine (what the tuner starts from)."""
     def parse(text: str) -> str:
         from bipedbench.scenarios.scenario import Scenario
+        from bipedbench.tuning.gait_file import load_gait
         from bipedbench.tuning.stepmap import NS
-        from bipedbench.tuning.tune import load_gait
 
         path = Path(text)
         if not path.exists():
@@ -230,3 +230,25 @@ def executor(name: str = "--executor") -> Callable[[str], str]:
         return text
     return _argtype(parse)
 
+
+def impose_item(text: str) -> tuple[str, float]:
+    """One ``--impose NAME=VALUE``: an imposable quantity of the step and its target."""
+    import math
+
+    from bipedbench.tuning.orbit import IMPOSABLE, MIN_ADVANCE
+
+    name, sep, raw = (t.strip() for t in text.partition("="))
+    try:
+        if not sep or name not in IMPOSABLE:
+            raise SpecError("--impose", text, f"must be NAME=VALUE with NAME one of "
+                                              f"{', '.join(IMPOSABLE)}")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise SpecError(f"--impose {name}", raw, "must be a number") from None
+        lo, hi, unit = (MIN_ADVANCE, 5.0, "m") if name == "advance" else (0.0, 1.0, "rad")
+        if not (math.isfinite(value) and lo < value < hi):
+            raise SpecError(f"--impose {name}", raw, f"must be in ({lo}, {hi}) {unit}")
+    except SpecError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return name, value

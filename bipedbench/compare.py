@@ -199,7 +199,7 @@ def _same_gait_section(rows: list[dict[str, Any]], payloads: dict[str, dict[str,
 
 def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Each engine's own stored periodic orbit for each trial's scenario and contact mode."""
-    from bipedbench.tuning.tune import gait_path
+    from bipedbench.tuning.gait_file import gait_path
 
     table = []
     for row in rows:

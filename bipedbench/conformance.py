@@ -81,7 +81,7 @@ def _contact() -> ContactParams:
 
 
 def _level_scenario() -> Scenario:
-    """The foundation issue's fixed test gait (v0 = 0.5, v_sw = 1.7, φ_sw = 0, A = 3.64 cm,
+    """The conformance suite's fixed test gait (v0 = 0.5, v_sw = 1.7, φ_sw = 0, A = 3.64 cm,
     T_step = 1.035 s, ψ = 0) under the default contact law, on level ground: pinned here,
     independent of the shipped scenarios and tuned gaits."""
     return Scenario(name="conformance-level", gait=Gait(), contact=_contact())

@@ -69,7 +69,7 @@ from bipedbench.reports.html import render_stability
 from bipedbench.reports.metrics import analyze
 from bipedbench.reports.stability import basin_agreement, contact_settings
 from bipedbench.reports.stability import section as stability_section
-from bipedbench.scenarios.driver import Recording, run
+from bipedbench.scenarios.driver import BatchRollout, Recording, run
 from bipedbench.scenarios.scenario import Scenario, check_unique_names, read_gait_file, resolve_scenario
 from bipedbench.spec import spec_hash
 
@@ -151,9 +151,17 @@ def run_one(engine: str, scen: Scenario, contact: str, duration: float,
     return classify(rec, steps)
 
 
+def run_batch_slice(engine: str, scen: Scenario, contact: str, duration: float,
+                    initials: list[tuple[np.ndarray, np.ndarray]], steps: int) -> list[dict[str, Any]]:
+    """Many basin cells of one combination in a worker, as one batched rollout of an adapter
+    that offers it (:class:`~bipedbench.scenarios.driver.BatchRollout`), each classified."""
+    recs = get_engine(engine).run_batch(scen, contact, duration, initials)
+    return [classify(rec, steps) for rec in recs]
+
+
 def _multipliers(engine: str, scen: Scenario) -> tuple[float | None, float | None, float | None]:
     """(orbit max |λ|, design open-loop max |λ|, closed-loop max |λ|) of the scenario's gait."""
-    from bipedbench.tuning.tune import engine_gaits_dir
+    from bipedbench.tuning.gait_file import engine_gaits_dir
 
     path = engine_gaits_dir(engine) / scen.gait_source
     data = read_gait_file(path) if path.is_file() and path.suffix == ".toml" else {}
@@ -231,6 +239,7 @@ class Runner:
     executor: str
     scheduler: str | None
     force: bool = False
+    batched: bool = False  #: basin cells of a BatchRollout engine as one batched rollout each
     ran: int = 0  #: runs computed (not from the cache)
     rows: list[dict[str, Any]] = field(default_factory=list)
 
@@ -244,6 +253,9 @@ class Runner:
                 results[i] = {**hit, "cached": True}
             else:
                 todo.append(i)
+        slices = self._slices(runs, todo)
+        in_slices = {i for group in slices.values() for i in group}
+        todo = [i for i in todo if i not in in_slices]
         tasks = []
         for i in todo:
             r = runs[i]
@@ -251,12 +263,13 @@ class Runner:
             initial = basin_initial(r.combo, r.dxd, r.dphi1d) if r.kind == "basin" else None
             tasks.append((r.combo.engine, scen, r.combo.contact,
                           duration_for(scen, self.steps), initial, self.steps))
-        self.ran += len(tasks)
+        self.ran += len(tasks) + sum(map(len, slices.values()))
         outcomes = run_tasks(run_one, tasks, self.workers, self.timeout, self.executor,
                              self.scheduler)
-        for j, status, value in tqdm(outcomes, total=len(tasks), desc=desc, unit="run",
-                                     disable=not tasks):
-            i = todo[j]
+        done = ((todo[j], status, value) for j, status, value in outcomes)
+        for i, status, value in itertools.chain(
+                tqdm(done, total=len(tasks), desc=desc, unit="run", disable=not tasks),
+                self._batched(runs, slices)):
             if status == "ok":
                 res = value
                 if not transient(res):
@@ -269,6 +282,30 @@ class Runner:
         rows = [self._row(r, res) for r, res in zip(runs, results, strict=True)]
         self.rows += rows
         return rows
+
+    def _slices(self, runs: list[Run], todo: list[int]) -> dict[str, list[int]]:
+        """With ``batched``: the basin cells to run as one rollout per combination (engines
+        that offer :class:`~bipedbench.scenarios.driver.BatchRollout`), by combination name."""
+        out: dict[str, list[int]] = {}
+        for i in todo if self.batched else []:
+            r = runs[i]
+            if r.kind == "basin" and isinstance(get_engine(r.combo.engine), BatchRollout):
+                out.setdefault(r.combo.name, []).append(i)
+        return out
+
+    def _batched(self, runs: list[Run], slices: dict[str, list[int]]):
+        """(run index, status, result) of each cell of ``slices``, one worker per slice."""
+        for group in slices.values():
+            c = runs[group[0]].combo
+            initials = [basin_initial(c, runs[i].dxd, runs[i].dphi1d) for i in group]
+            scen = replace(c.scenario, push=0.0)  # as run_one's basin cells
+            task = (c.engine, scen, c.contact, duration_for(scen, self.steps), initials, self.steps)
+            timeout = None if self.timeout is None else self.timeout * len(group)
+            print(f"basin slice {c.name}: {len(group)} runs as one batched rollout", flush=True)
+            [(_, status, value)] = list(run_tasks(run_batch_slice, [task], 1, timeout,
+                                                  self.executor, self.scheduler))
+            for k, i in enumerate(group):
+                yield i, status, value[k] if status == "ok" else value
 
     def _row(self, r: Run, res: dict[str, Any] | None) -> dict[str, Any]:
         assert res is not None
@@ -396,11 +433,12 @@ def stability(
     out: Path = Path("reports"), workers: int | None = None, timeout: float | None = 900.0,
     executor: str = "local", scheduler: str | None = None, grid: int = 21, steps: int = 10,
     basin: bool = True, xd_range: float = XD_RANGE, phi1d_range: float = PHI1D_RANGE,
-    rtol: float = 0.01, force: bool = False, command: str = "",
+    rtol: float = 0.01, force: bool = False, command: str = "", batch: bool = False,
 ) -> tuple[pd.DataFrame, pd.DataFrame, Runner]:
     """Run the push searches and basin slices; write the tables and the stand-alone page
     ``OUT/stability.html`` (``command``: the command line it names); return (runs, summary,
-    runner)."""
+    runner). ``batch``: each basin slice of an engine offering
+    :class:`~bipedbench.scenarios.driver.BatchRollout` runs as one batched rollout."""
     t0 = time.perf_counter()
     out = Path(out)
     names = engines.split(",") if engines else list(entries())
@@ -421,7 +459,8 @@ def stability(
     if basin:
         for c in cs:
             basin_initial(c, 0.0, 0.0)  # every basin has a section to perturb, before any run
-    runner = Runner(out, steps, workers or default_workers(), timeout, executor, scheduler, force)
+    runner = Runner(out, steps, workers or default_workers(), timeout, executor, scheduler, force,
+                    batch)
     searches = push_searches(runner, cs, rtol)
     if basin:
         runner.batch([r for c in cs for r in basin_runs(c, grid, xd_range, phi1d_range)],
@@ -445,4 +484,5 @@ def stability(
 
 
 __all__ = ["OUTCOMES", "Combo", "PushSearch", "Run", "Runner", "basin_initial", "basin_runs",
-           "classify", "combos", "run_one", "stability", "steps_to_recover", "summarize"]
+           "classify", "combos", "run_batch_slice", "run_one", "stability", "steps_to_recover",
+           "summarize"]

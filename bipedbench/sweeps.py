@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from bipedbench.parallel import run_tasks
 from bipedbench.scenarios.driver import CONTACT_THRESHOLD_BW, run
@@ -103,7 +104,7 @@ def _tuned_slope_points() -> list[dict[str, Any]]:
     at the fold); the stored gaits are each engine's own level and slope orbits.
     """
     from bipedbench.tuning.family import stored_family
-    from bipedbench.tuning.tune import gaits_dir, load_gait
+    from bipedbench.tuning.gait_file import gaits_dir, load_gait
 
     family = stored_family()
     fam_rows = []
@@ -161,7 +162,9 @@ def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: in
 
         raise SpecError("sweep", name, f"must be one of {', '.join(SWEEPS)}")
     rows: list[dict[str, Any]] = [{} for _ in tasks]
-    for index, status, value in run_tasks(fn, tasks, workers, timeout=900.0):
+    outcomes = run_tasks(fn, tasks, workers, timeout=900.0)
+    for index, status, value in tqdm(outcomes, total=len(tasks), desc=f"sweep {name}", unit="point",
+                                     leave=False):
         rows[index] = value if status == "ok" else {
             "engine": engine, x_name: tasks[index][1], "label": f"{status}: {value}"}
     if name == "slope":

@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from bipedbench.bench import problem
+from bipedbench.bench_harness import problem
 from bipedbench.cli import main
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import describe, get_engine

@@ -172,7 +172,7 @@ def test_a_walking_stance_foot_does_not_chatter_in_mujoco():
 
 def test_bare_loop_matches_the_driver_under_hunt_crossley():
     pytest.importorskip("mujoco")
-    from bipedbench.bench import problem
+    from bipedbench.bench_harness import problem
     from bipedbench.scenarios.driver import simulate
 
     p = problem("mujoco", "shared")

@@ -207,7 +207,7 @@ def test_agrees_with_reference_solver():
 
 # --- the compass-gait spec: needle-like leg halves (I = 2.5e-5 kg m² at 0.5 m), a 1 g foot ---
 def test_solver_iterations_follow_the_leg_halves_conditioning():
-    from bipedbench.engines.pymunk import ITERATIONS, solver_iterations
+    from bipedbench.engines.pymunk_model import ITERATIONS, solver_iterations
 
     assert solver_iterations(SPEC, ITERATIONS) == ITERATIONS  # the paper's biped: unchanged
     assert solver_iterations(load_scenario("compass-gait").body, ITERATIONS) >= 900
@@ -229,7 +229,8 @@ def test_compass_spec_stands_still():
 def test_compass_step_matches_reference():
     """One passive compass step from the published cycle's touchdown: pymunk vs the
     engine-free reference (MuJoCo differs from it by 2e-3 s and 0.06 rad/s here)."""
-    from bipedbench.validation.compass import EngineCompassMap, RigidCompass, seed_section
+    from bipedbench.validation.compass_map import EngineCompassMap, seed_section
+    from bipedbench.validation.rigid_compass import RigidCompass
 
     scen = load_scenario("compass-gait")
     s = seed_section(RigidCompass.published().limit_cycle(), scen)

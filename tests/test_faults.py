@@ -27,7 +27,7 @@ def test_faulty_engines_are_reported_and_cost_nothing_else(tmp_path):
     with_faults, without = tmp_path / "with", tmp_path / "without"
     engines = ",".join(["reference", *FAULTY])
     assert compare(engines=engines, scenarios="level", contacts="shared", out=with_faults,
-                   duration=0.4, workers=2, csv=True, timeout=20) == 0
+                   duration=0.4, workers=2, csv=True, timeout=8) == 0
     assert compare(engines="reference", scenarios="level", contacts="shared", out=without,
                    duration=0.4, workers=2, csv=True) == 0
     a, b = _wide(with_faults), _wide(without)

@@ -12,9 +12,9 @@ from bipedbench.cli import main
 from bipedbench.engines.registry import describe
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import load_scenario
+from bipedbench.tuning.gait_file import gait_path, gaits_dir, load_gait, stored_orbit
 from bipedbench.tuning.orbit import residual_batch, solve_orbit
 from bipedbench.tuning.stepmap import NS, StepMap, StepResult
-from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait, stored_orbit
 
 PAPER = {"theta_td": 0.32, "T_step": 1.035}  #: the paper's level walk (rad, s)
 PAPER_GAITS = ("level-paper-reference-shared.toml", "level-paper-hc-reference-shared.toml")

@@ -19,7 +19,8 @@ import pytest
 from bipedbench.reports.metrics import analyze
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import load_scenario, read_gait_file, resolve_scenario
-from bipedbench.tuning.tune import gait_path, step_map_resolution
+from bipedbench.tuning.gait_file import gait_path
+from bipedbench.tuning.tune import step_map_resolution
 
 from .conftest import engine_params
 

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bipedbench.bench import bench_sweep, sweep_tasks, time_sweep
+from bipedbench.bench_sweep import bench_sweep, sweep_tasks, time_sweep
 from bipedbench.compare import compare
 from bipedbench.parallel import run_isolated, run_local
 

@@ -7,9 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bipedbench.engines import reference_kernel as rk
 from bipedbench.engines.base import SimSetup
 from bipedbench.engines.reference import ReferenceEngine
+from bipedbench.engines.reference_rhs import slides
 from bipedbench.scenarios.control import Control, SteppedProgram
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.gait import JointProgram, initial_state
@@ -90,7 +90,7 @@ def test_exported_programs_evaluate_bit_for_bit():
     for program in (plain, stepped):
         params = program.kernel_params()
         for t in np.linspace(-0.2, 4.0 * sc.gait.T_step, 997):
-            rk.slides(params, float(t), sl)
+            slides(params, float(t), sl)
             np.testing.assert_array_equal(sl, np.array(program(float(t))))
 
 

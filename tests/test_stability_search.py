@@ -11,6 +11,7 @@ import pytest
 
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario, with_tuned_gait
+from bipedbench.tuning.gait_file import gait_path, load_gait, stored_orbit
 from bipedbench.tuning.orbit import solve_orbit
 from bipedbench.tuning.stability import (
     BOUNDS,
@@ -22,7 +23,6 @@ from bipedbench.tuning.stability import (
     write_stable_gait,
 )
 from bipedbench.tuning.stepmap import NS, StepMap, StepResult
-from bipedbench.tuning.tune import gait_path, load_gait, stored_orbit
 
 BUDGET = 3
 

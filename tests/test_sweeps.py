@@ -31,8 +31,8 @@ def test_slope_family_is_a_family_of_orbits_across_the_sweep():
 
     from bipedbench.sweeps import _tuned_slope_points
     from bipedbench.tuning.family import stored_family
+    from bipedbench.tuning.gait_file import gait_path, load_gait
     from bipedbench.tuning.stepmap import StepMap
-    from bipedbench.tuning.tune import gait_path, load_gait
 
     family = stored_family()
     assert family is not None, "no stored slope family"

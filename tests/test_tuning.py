@@ -12,8 +12,8 @@ from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.spec import BipedSpec, ContactParams, Ground
 from bipedbench.tuning.basic_motion import _simulate
+from bipedbench.tuning.gait_file import TuneResult, gait_path, gait_toml, load_gait, stored_orbit, write_gait
 from bipedbench.tuning.stepmap import StepMap, swap
-from bipedbench.tuning.tune import TuneResult, gait_path, gait_toml, load_gait, stored_orbit, write_gait
 
 LEVEL_REF = gait_path("level", "reference", "shared")
 

@@ -18,8 +18,8 @@ from bipedbench.engines.registry import describe, get_engine
 from bipedbench.reports.metrics import compute_metrics
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import resolve_scenario
+from bipedbench.tuning.gait_file import gait_path, load_gait
 from bipedbench.tuning.stepmap import StepMap
-from bipedbench.tuning.tune import gait_path, load_gait
 
 from .conftest import engine_params
 

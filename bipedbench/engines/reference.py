@@ -1,27 +1,21 @@
-"""The engine-free reference solver: the walker's equations of motion, integrated to high accuracy.
+"""The engine-free reference solver: the walker's equations of motion
+(:mod:`bipedbench.engines.reference_dynamics`) integrated to high accuracy across the contact
+switches.
 
-Generalized coordinates h = (x, z) (hip, m) and φ0, φ1 (rad); the knee and ankle slides are
-prescribed functions of time (rheonomic). Each leg is a set of bodies j (thigh, shank, foot)
-at distance d_j(t) from the hip along u(φ) = (sin φ, −cos φ), with w = du/dφ = (cos φ, sin φ).
-Newton–Euler on the whole walker and moments about the hip for each leg give
-
-    M ḧ + Σ_i [S1_i φ̈_i w_i + (P2_i − S1_i φ̇_i²) u_i + 2 P1_i φ̇_i w_i] = M g + Σ_i F_i
-    S1_i w_i·ḧ + S2_i φ̈_i = −2 Q_i φ̇_i − S1_i g sin φ_i + d_foot,i w_i·F_i
-
-with S1 = Σ m d, S2 = Σ (m d² + I), P1 = Σ m ḋ, P2 = Σ m d̈, Q = Σ m d ḋ and F_i the shared
-contact force on foot i (:mod:`bipedbench.contact`). The contact force is piecewise smooth:
-each foot is either free or in contact, and the switches (touchdown δ = 0, lift-off
-k·δ − c·v_n = 0, or for Hunt–Crossley k·δ·(1 + d·δ̇) = 0) are located as events of an
-adaptive 8th-order Runge–Kutta (DOP853), which restarts on the new branch, so the solution is
-accurate to the tolerance across the kinks.
+The contact force is piecewise smooth: each foot is either free or in contact, and the
+switches (touchdown δ = 0, lift-off k·δ − c·v_n = 0, or for Hunt–Crossley k·δ·(1 + d·δ̇) = 0)
+are located as events of an adaptive 8th-order Runge–Kutta (DOP853), which restarts on the new
+branch, so the solution is accurate to the tolerance across the kinks.
 
 Units: lengths m, angles rad, time s, forces N in the world frame; the integrated state is
 y = (x, z, φ0, φ1, ẋ, ż, φ̇0, φ̇1).
 
 This module, scipy's ``solve_ivp`` on a Python right-hand side, is the readable definition.
 :mod:`bipedbench.engines.reference_kernel` is the same solver compiled with numba (right-hand
-side, step control, dense output and event location, in the same floating-point order), so
-the two agree to rounding. :meth:`ReferenceEngine.integrate` uses the compiled one for the gait
+side, :mod:`~bipedbench.engines.reference_rhs`; step control and dense output,
+:mod:`~bipedbench.engines.reference_dop853`; event location,
+:mod:`~bipedbench.engines.reference_events`; in the same floating-point order), so the two agree
+to rounding. :meth:`ReferenceEngine.integrate` uses the compiled one for the gait
 programs that export their parameters (``kernel_params`` of
 :class:`bipedbench.scenarios.gait.JointProgram` and
 :class:`bipedbench.scenarios.control.SteppedProgram`) and this module's for any other slide
@@ -31,19 +25,15 @@ program, such as the Hermite slides of :meth:`ReferenceEngine.step`; ``compiled 
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
 
 import bipedbench
-from bipedbench.contact import ARMED, DISARMED, IN_CONTACT, normal_terms
+from bipedbench.contact import ARMED, DISARMED, IN_CONTACT
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.engines.reference_dynamics import Slides, WalkerDynamics
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
-
-#: s -> (knee0, knee1, ankle0, ankle1) positions, velocities, accelerations
-Slides = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 RTOL = 1e-10
 ATOL = 1e-12
@@ -77,19 +67,10 @@ class ReferenceEngine:
         self.rtol, self.atol = rtol, atol
         self._compiled = type(self).compiled if compiled is None else compiled
         self._physics: np.ndarray | None = None  # the compiled solver's parameter array
-        spec = setup.spec
-        self.M = spec.total_mass
-        self.g = spec.gravity
-        (_, self.mt, self.dt0, self.It), (_, self.ms, self.ds0, self.Is), (_, self.mf, self.s0, _) = (
-            spec.segments()
-        )
+        self.dynamics = WalkerDynamics(setup)
         self.contact_on = setup.mode == "shared"
         self.gated = setup.contact.touchdown == "ahead"
         self._modes: list[int] | None = None  # per foot: DISARMED, ARMED or IN_CONTACT
-        p = setup.contact
-        self.k, self.c, self.kd = normal_terms(p)
-        self.mu, self.v_eps = p.mu, p.v_eps
-        self.nx, self.nz = setup.ground.normal
         self.t = 0.0
         self.y = np.zeros(8)  # x, z, phi0, phi1 and their rates
         self.slides_pos = np.zeros(4)
@@ -129,7 +110,7 @@ class ReferenceEngine:
         from bipedbench.state import foot_kinematics
 
         q, qd = self.get_state()
-        return foot_kinematics(q, qd, self.s0)
+        return foot_kinematics(q, qd, self.dynamics.s0)
 
     def foot_grf(self) -> np.ndarray:
         return self._last_grf.copy()
@@ -140,94 +121,6 @@ class ReferenceEngine:
     def close(self) -> None:
         pass
 
-    # --- dynamics ----------------------------------------------------------------------
-    def _contact(self, i: int, y, d, dd, on: bool) -> tuple[float, float]:
-        """Shared-law force on foot i on the branch ``on`` (no clamp inside a branch)."""
-        if not on:
-            return 0.0, 0.0
-        phi, phid = y[2 + i], y[6 + i]
-        sp, cp = math.sin(phi), math.cos(phi)
-        px, pz = y[0] + d * sp, y[1] - d * cp
-        vx = y[4] + dd * sp + d * cp * phid
-        vz = y[5] - dd * cp + d * sp * phid
-        nx, nz = self.nx, self.nz
-        vn = vx * nx + vz * nz
-        fn = -(px * nx + pz * nz) * (self.k - self.kd * vn) - self.c * vn
-        vt = vx * nz - vz * nx
-        ft = -self.mu * fn * math.tanh(vt / self.v_eps)
-        return fn * nx + ft * nz, fn * nz - ft * nx
-
-    def _accel(self, t: float, y, slides: Slides, modes):
-        """Accelerations (ẍ, z̈, φ̈0, φ̈1), contact forces and per-leg slide data."""
-        sp4, sv4, sa4 = slides(t)
-        M, g = self.M, self.g
-        rhs_x, rhs_z = 0.0, -M * g
-        legs = []
-        for i in (0, 1):
-            k, kd, kdd = sp4[i], sv4[i], sa4[i]
-            a, ad, add = sp4[2 + i], sv4[2 + i], sa4[2 + i]
-            ds, df = self.ds0 + k, self.s0 + k + a
-            dfd, dfdd = kd + ad, kdd + add
-            S1 = self.mt * self.dt0 + self.ms * ds + self.mf * df
-            S2 = (self.mt * self.dt0**2 + self.It + self.ms * ds * ds + self.Is
-                  + self.mf * df * df)
-            P1 = self.ms * kd + self.mf * dfd
-            P2 = self.ms * kdd + self.mf * dfdd
-            Q = self.ms * ds * kd + self.mf * df * dfd
-            phi, phid = y[2 + i], y[6 + i]
-            s, c = math.sin(phi), math.cos(phi)
-            fx, fz = self._contact(i, y, df, dfd, modes[i] == IN_CONTACT)
-            # leg equation: S1 w·ḧ + S2 φ̈ = b
-            b = -2 * Q * phid - S1 * g * s + df * (c * fx + s * fz)
-            # translation: subtract known leg terms
-            ux, uz = s, -c
-            wx, wz = c, s
-            cu = P2 - S1 * phid * phid
-            cw = 2 * P1 * phid
-            rhs_x += fx - cu * ux - cw * wx
-            rhs_z += fz - cu * uz - cw * wz
-            legs.append((S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid))
-        if self.setup.fixed_hip:
-            xdd = zdd = 0.0
-        else:
-            # Schur complement: (M I − Σ S1²/S2 w wᵀ) ḧ = rhs − Σ S1 b/S2 w
-            a11 = a22 = M
-            a12 = 0.0
-            for S1, S2, b, wx, wz, *_ in legs:
-                r = S1 * S1 / S2
-                a11 -= r * wx * wx
-                a22 -= r * wz * wz
-                a12 -= r * wx * wz
-                rhs_x -= S1 * b / S2 * wx
-                rhs_z -= S1 * b / S2 * wz
-            det = a11 * a22 - a12 * a12
-            xdd = (a22 * rhs_x - a12 * rhs_z) / det
-            zdd = (a11 * rhs_z - a12 * rhs_x) / det
-        phidd = [(b - S1 * (wx * xdd + wz * zdd)) / S2 for S1, S2, b, wx, wz, *_ in legs]
-        return xdd, zdd, phidd, legs
-
-    def _rhs(self, slides: Slides, modes):
-        def f(t, y):
-            xdd, zdd, phidd, _ = self._accel(t, y, slides, modes)
-            return [y[4], y[5], y[6], y[7], xdd, zdd, phidd[0], phidd[1]]
-        return f
-
-    def _foot(self, i: int, t: float, y, slides: Slides) -> tuple[float, float, float]:
-        """Foot i's penetration δ (m), the normal law's argument (N: k·δ − c·v_n, or k·δ·(1 + d·δ̇))
-        and its position along the ground (m)."""
-        sp4, sv4, _ = slides(t)
-        d = self.s0 + sp4[i] + sp4[2 + i]
-        dd = sv4[i] + sv4[2 + i]
-        phi, phid = y[2 + i], y[6 + i]
-        s, c = math.sin(phi), math.cos(phi)
-        px, pz = y[0] + d * s, y[1] - d * c
-        vx = y[4] + dd * s + d * c * phid
-        vz = y[5] - dd * c + d * s * phid
-        delta = -(px * self.nx + pz * self.nz)
-        vn = vx * self.nx + vz * self.nz
-        fn = delta * (self.k - self.kd * vn) - self.c * vn
-        return delta, fn, px * self.nz - pz * self.nx
-
     def _guards(self, slides: Slides, modes):
         """One event function per foot, by its state (see :class:`bipedbench.contact.ContactLaw`).
 
@@ -235,14 +128,15 @@ class ReferenceEngine:
         k·δ·(1 + d·δ̇), zero at δ = 0 or at 1 + d·δ̇ = 0); armed: the same up through 0
         (touchdown); disarmed: its lead over the other foot along the ground up through 0.
         """
+        foot = self.dynamics.foot
         events = []
         for i in (0, 1):
             if modes[i] == DISARMED:
                 def guard(t, y, i=i):
-                    return self._foot(i, t, y, slides)[2] - self._foot(1 - i, t, y, slides)[2]
+                    return foot(i, t, y, slides)[2] - foot(1 - i, t, y, slides)[2]
             else:
                 def guard(t, y, i=i):
-                    delta, fn, _ = self._foot(i, t, y, slides)
+                    delta, fn, _ = foot(i, t, y, slides)
                     return min(delta, fn)
             guard.terminal = True
             guard.direction = -1.0 if modes[i] == IN_CONTACT else 1.0
@@ -252,7 +146,7 @@ class ReferenceEngine:
     def _initial_modes(self, t: float, y, slides: Slides) -> list[int]:
         if not self.contact_on:
             return [ARMED, ARMED]
-        feet = [self._foot(i, t, y, slides) for i in (0, 1)]
+        feet = [self.dynamics.foot(i, t, y, slides) for i in (0, 1)]
         modes = []
         for i in (0, 1):
             delta, fn, along = feet[i]
@@ -273,25 +167,20 @@ class ReferenceEngine:
 
     def _switch(self, i: int, modes: list[int], slides: Slides) -> None:
         """Foot i's state after its event at the current time."""
-        delta, fn, along = self._foot(i, self.t, self.y, slides)
+        delta, fn, along = self.dynamics.foot(i, self.t, self.y, slides)
         if modes[i] == IN_CONTACT:
-            other = self._foot(1 - i, self.t, self.y, slides)[2]
+            other = self.dynamics.foot(1 - i, self.t, self.y, slides)[2]
             modes[i] = ARMED if (not self.gated or along >= other) else DISARMED
         elif modes[i] == ARMED:
             modes[i] = IN_CONTACT
         else:
             modes[i] = IN_CONTACT if min(delta, fn) > 0 else ARMED
 
-    def _foot_force(self, i: int, t: float, y, slides: Slides) -> tuple[float, float]:
-        sp4, sv4, _ = slides(t)
-        fx, fz = self._contact(i, y, self.s0 + sp4[i] + sp4[2 + i], sv4[i] + sv4[2 + i], True)
-        return float(fx), float(fz)
-
     def _log_switch(self, i: int, was_on: bool, modes: list[int], slides: Slides) -> None:
         on = modes[i] == IN_CONTACT
         if on == was_on:
             return
-        force = self._foot_force(i, self.t, self.y, slides) if on else (0.0, 0.0)
+        force = self.dynamics.foot_force(i, self.t, self.y, slides) if on else (0.0, 0.0)
         self._switches.append((self.t, i, "on" if on else "off", force))
         if on:
             self._touched.append(i)
@@ -303,8 +192,8 @@ class ReferenceEngine:
         ts = np.linspace(t0, min(t0 + PEAK_WINDOW_S, t1), PEAK_POINTS)
         ys = sol.sol(ts).T
         for i in self._touched:
-            forces = [self._foot_force(i, t, y, slides) for t, y in zip(ts, ys, strict=True)]
-            fn = [fx * self.nx + fz * self.nz for fx, fz in forces]
+            forces = [self.dynamics.foot_force(i, t, y, slides) for t, y in zip(ts, ys, strict=True)]
+            fn = [fx * self.dynamics.nx + fz * self.dynamics.nz for fx, fz in forces]
             for k in {int(np.argmax(fn)), int(np.argmax([fz for _, fz in forces]))}:
                 self._switches.append((float(ts[k]), i, "peak", forces[k]))
         self._touched = []
@@ -343,7 +232,7 @@ class ReferenceEngine:
         max_step = MAX_STEP
         while self.t < t_end - 1e-15:
             sol = solve_ivp(
-                self._rhs(slides, modes), (self.t, t_end), self.y, method="DOP853",
+                self.dynamics.rhs(slides, modes), (self.t, t_end), self.y, method="DOP853",
                 rtol=self.rtol, atol=self.atol, dense_output=True,
                 events=self._guards(slides, modes) if self.contact_on else None,
                 max_step=max_step,
@@ -374,7 +263,7 @@ class ReferenceEngine:
                 break
         else:  # samples within rounding after the last stop (an event at t_end): its state
             ys[idx:], modes_at[idx:] = self.y, [m == IN_CONTACT for m in modes]
-        return self._outputs(slides, t_samples, ys, modes_at)
+        return self.dynamics.outputs(slides, t_samples, ys, modes_at)
 
     # --- the compiled solver ---------------------------------------------------------------
     def _kernel_params(self, slides) -> np.ndarray | None:
@@ -390,10 +279,18 @@ class ReferenceEngine:
 
     def _integrate_compiled(self, slides, params: np.ndarray, t_samples: np.ndarray):
         """:meth:`integrate` by :func:`bipedbench.engines.reference_kernel.integrate`."""
-        from bipedbench.engines import reference_kernel as rk
+        from bipedbench.engines.reference_dop853 import (
+            EPS,
+            EVENT_NO_CONVERGENCE,
+            EVENT_SIGN,
+            STEP_TOO_SMALL,
+        )
+        from bipedbench.engines.reference_events import BRENT_MAXITER
+        from bipedbench.engines.reference_kernel import integrate
+        from bipedbench.engines.reference_rhs import outputs, physics
 
         if self._physics is None:
-            self._physics = rk.physics(self)
+            self._physics = physics(self.dynamics)
         if self._modes is None:
             self._modes = self._initial_modes(self.t, self.y, slides)
         if self.t < t_samples[-1] - 1e-15 and not np.all(np.isfinite(self.y)):
@@ -401,52 +298,21 @@ class ReferenceEngine:
         modes = np.array(self._modes, dtype=np.int64)
         peaks = np.array([i in self._touched for i in (0, 1)], dtype=np.int64)
         y = self.y.copy()
-        status, t, ys, on_at, recs = rk.integrate(
+        status, t, ys, on_at, recs = integrate(
             self.t, y, modes, peaks, t_samples, params, self._physics, self.contact_on, self.gated,
-            self.setup.fixed_hip, max(self.rtol, 100 * rk.EPS), self.atol, MAX_STEP)
+            self.setup.fixed_hip, max(self.rtol, 100 * EPS), self.atol, MAX_STEP)
         self.t, self.y = float(t), y
         self._modes = [int(m) for m in modes]
         self._touched = [i for i in (0, 1) if peaks[i]]
         self._switches.extend(_switch_entries(recs))
-        if status == rk.STEP_TOO_SMALL:
+        if status == STEP_TOO_SMALL:
             raise RuntimeError(f"reference integration failed at t={self.t:.6f}: Required step "
                                "size is less than spacing between numbers.")
-        if status == rk.EVENT_SIGN:
+        if status == EVENT_SIGN:
             raise ValueError("f(a) and f(b) must have different signs")
-        if status == rk.EVENT_NO_CONVERGENCE:
-            raise RuntimeError(f"Failed to converge after {rk.BRENT_MAXITER} iterations")
-        return rk.outputs(t_samples, ys, on_at, params, self._physics, self.setup.fixed_hip)
-
-    def _outputs(self, slides, t_samples, ys, modes_at):
-        n = len(t_samples)
-        q = np.empty((n, NQ))
-        qd = np.empty((n, NQ))
-        grf = np.zeros((n, 2, 2))
-        jf = np.zeros((n, 4))
-        g = self.g
-        for r in range(n):
-            y = ys[r]
-            t = float(t_samples[r])
-            sp4, sv4, sa4 = slides(t)
-            q[r, :4], qd[r, :4] = y[:4], y[4:]
-            q[r, 4:], qd[r, 4:] = sp4, sv4
-            if not np.all(np.isfinite(y)):
-                grf[r] = np.nan
-                jf[r] = np.nan
-                continue
-            xdd, zdd, phidd, legs = self._accel(t, y, slides,
-                                                [IN_CONTACT if m else ARMED for m in modes_at[r]])
-            for i in (0, 1):
-                S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid = legs[i]
-                grf[r, i] = fx, fz
-                hu = xdd * ux + zdd * uz  # ḧ·u
-                gu = g * uz  # −g_vec·u = −(0, −g)·u = g·u_z
-                fu = fx * ux + fz * uz
-                foot_u = hu + dfdd - df * phid * phid
-                shank_u = hu + kdd - ds * phid * phid
-                jf[r, 2 + i] = self.mf * (foot_u + gu) - fu
-                jf[r, i] = self.ms * (shank_u + gu) + self.mf * (foot_u + gu) - fu
-        return q, qd, grf, jf
+        if status == EVENT_NO_CONVERGENCE:
+            raise RuntimeError(f"Failed to converge after {BRENT_MAXITER} iterations")
+        return outputs(t_samples, ys, on_at, params, self._physics, self.setup.fixed_hip)
 
     # --- the two ways the driver advances an engine --------------------------------------
     def advance(self, program, t_samples: np.ndarray):

@@ -196,7 +196,7 @@ def _stored_gait_for(scen: Scenario, engine: str, contact: str) -> tuple[Path | 
     gait for this engine and contact, else this engine's shared-contact gait, else the
     reference's.
     """
-    from bipedbench.tuning.tune import gait_path
+    from bipedbench.tuning.gait_file import gait_path
 
     names = builtin_names()
     order = ([scen.name] if scen.name in names else []) + [n for n in names if n != scen.name]
@@ -224,7 +224,7 @@ def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto
     engine on the same gait, open loop), ``none`` (the scenario's own gait) or the path of a gait TOML
     written by ``bipedbench tune``.
     """
-    from bipedbench.tuning.tune import load_gait
+    from bipedbench.tuning.gait_file import load_gait
 
     if gait == "none":
         return scen

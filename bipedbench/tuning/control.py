@@ -196,7 +196,7 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
     import tomllib
 
     from bipedbench.io import atomic_write
-    from bipedbench.tuning.tune import gait_toml
+    from bipedbench.tuning.gait_file import gait_toml
 
     text = source.read_text(encoding="utf-8")
     comments = [ln[2:] for ln in text.splitlines() if ln.startswith("# ")]
@@ -247,7 +247,7 @@ def design_and_check(scenario: str, engine: str, contact: str = "shared",
 
     input_scale = input_scale or INPUT_SCALE
     from bipedbench.scenarios.scenario import _stored_gait_for, load_scenario
-    from bipedbench.tuning.tune import gait_path
+    from bipedbench.tuning.gait_file import gait_path
 
     scen = resolve_scenario(scenario, [], engine, contact)
     path, why = _stored_gait_for(load_scenario(scenario), engine, contact)

@@ -51,9 +51,9 @@ from typing import Any
 import numpy as np
 
 from bipedbench.scenarios.scenario import Scenario
+from bipedbench.tuning.gait_file import gait_path, gaits_dir, load_gait
 from bipedbench.tuning.orbit import multipliers, residual_batch
 from bipedbench.tuning.stepmap import NS, StepMap
-from bipedbench.tuning.tune import gait_path, gaits_dir, load_gait
 
 FREE: tuple[str, ...] = ("A",)  #: gait fields solved for with the orbit (module notes)
 ALPHA_RANGE = (-0.2, 0.2)  #: rad, the sweep's span

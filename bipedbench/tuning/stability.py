@@ -26,9 +26,10 @@ from scipy.optimize import minimize
 
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import Initial, Scenario
+from bipedbench.tuning.gait_file import gait_toml
 from bipedbench.tuning.orbit import Orbit, solve_orbit
 from bipedbench.tuning.stepmap import NS, SECTION_NAMES, StepMap, mid_stance_section
-from bipedbench.tuning.tune import gait_from_section, gait_toml
+from bipedbench.tuning.tune import gait_from_section
 
 #: gait fields the search may vary, with the initial simplex's step (m, s or rad)
 STEPS: dict[str, float] = {"A": 2e-3, "T_step": 2e-2, "psi": 5e-2, "theta": 1e-2, "psi_knee": 5e-2}

@@ -21,20 +21,7 @@ With ``seed`` (a stored gait file, or an :class:`~bipedbench.tuning.orbit.Orbit`
 at step 3 from that orbit (how the engines are seeded from the reference), or at step 2 from
 it when conditions are imposed (a new orbit near the seed's).
 
-Gait file (``<scenario>-<engine>-<contact>.toml`` in the engine's gait folder,
-:func:`engine_gaits_dir`: ``bipedbench/scenarios/data/gaits/`` for the built-ins, the plugin's
-``gait_package`` for a plugin)::
-
-    [gait]      the Gait fields, loadable into a Scenario (v0, v_sw, phi_sw, phi0: the
-                orbit's section state expressed as the mid-stance initial condition)
-    [contact]   the shared law's parameters the orbit was solved with
-    [ground]    slope
-    [orbit]     residual, multipliers_re, multipliers_im, max_multiplier, stable,
-                steps_before_fall, steps_walked, push_steps (push m/s -> steps), section
-                (7, named by section_names), q0, qd0 (full state at t = 0), engine, dt,
-                contact, advance_m, theta_td_rad (θ at the other foot's touchdown, when
-                measured), free and imposed (name -> {target, achieved}; with imposed
-                conditions), command, ...
+The gait file and its tables: :mod:`bipedbench.tuning.gait_file`.
 """
 
 from __future__ import annotations
@@ -43,21 +30,20 @@ import argparse
 import math
 import shlex
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, replace
-from importlib import resources
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomli_w
+from tqdm import tqdm
 
 from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.state import PHI1
+from bipedbench.tuning.gait_file import TuneResult, gait_path, load_gait, stored_orbit, write_gait
 from bipedbench.tuning.orbit import Orbit, check_imposed, residual_batch, solve_orbit
-from bipedbench.tuning.stepmap import NS, SECTION_NAMES, StepMap, mid_stance_section
+from bipedbench.tuning.stepmap import StepMap, mid_stance_section
 
 #: default contact damping of the tuned gaits: restitution 0 (the paper's Table 1)
 RESTITUTION_ZERO_C = 1.0e4
@@ -70,47 +56,6 @@ PUSHES = (1e-9, 1e-6, 1e-3)
 #: v0, v_sw, φ_sw, φ0 is the section state, solved with every orbit)
 ORBIT_FREE = ("A", "T_step", "psi", "theta", "psi_knee")
 INITIAL_FIELDS = ("v0", "v_sw", "phi_sw", "phi0")
-
-
-@dataclass
-class TuneResult:
-    """What :func:`tune` found."""
-
-    scenario: Scenario  #: the scenario with the tuned gait (and contact) in it
-    orbit: Orbit
-    engine: str
-    contact: str
-    dt: float
-    steps_before_fall: int | None  #: from the orbit's state (None: did not fall in max_steps)
-    steps_walked: int
-    push_steps: dict[float, int] = field(default_factory=dict)
-    path: Path | None = None
-    command: str = ""
-    log: list[str] = field(default_factory=list)
-    initial: tuple[np.ndarray, np.ndarray] | None = None  #: (q0, qd0) on the orbit at t = 0
-
-    @property
-    def gait(self) -> Gait:
-        return self.scenario.gait
-
-
-def gaits_dir() -> Path:
-    """The core package's folder of stored tuned gaits (the built-in engines')."""
-    return Path(str(resources.files("bipedbench.scenarios") / "data" / "gaits"))
-
-
-def engine_gaits_dir(engine: str) -> Path:
-    """The folder of ``engine``'s stored tuned gaits: a plugin's own (the package its adapter
-    names in ``gait_package``, shipped as package data), else the core package's."""
-    from bipedbench.engines.registry import gait_package
-
-    package = gait_package(engine)
-    return gaits_dir() if package is None else Path(str(resources.files(package)))
-
-
-def gait_path(scenario_name: str, engine: str, contact: str = "shared") -> Path:
-    """The stored gait file of ``engine`` for a scenario and contact mode (it may not exist)."""
-    return engine_gaits_dir(engine) / f"{scenario_name}-{engine}-{contact}.toml"
 
 
 def step_map_resolution(engine: str) -> float:
@@ -194,7 +139,7 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     orbit in the reference (step 2), fixed afterwards. ``restitution_zero`` sets the shared
     law's damping to 1e4 N s/m (see the module notes). ``out``: the file to write (default:
     none; pass ``"default"`` for ``<scenario>-<engine>-<contact>.toml`` in the engine's own
-    gait folder, :func:`engine_gaits_dir`).
+    gait folder, :func:`~bipedbench.tuning.gait_file.engine_gaits_dir`).
     ``contact_overrides`` (e.g. ``{"v_eps": 0.05}``) changes the shared law's parameters
     after the seed file's ``[contact]`` is applied (to re-solve an orbit for a new law).
     ``engine_free`` (e.g. ``("T_step",)``): gait fields left free in step 3 too, at the
@@ -216,6 +161,15 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         log.append(msg)
         if verbose:
             print(msg, flush=True)
+
+    def shoot(mp: StepMap, s: np.ndarray, desc: str, **kw: Any) -> Orbit:
+        """:func:`solve_orbit` with a progress bar of its iterations (and the residual)."""
+        with tqdm(total=kw.get("max_iter", 40), desc=desc, unit="it", leave=False,
+                  disable=not verbose) as bar:
+            def tick(it: int, z: np.ndarray, err: float) -> None:
+                bar.update(1)
+                bar.set_postfix_str(f"residual {err:.1e}")
+            return solve_orbit(mp, s, callback=tick, workers=workers, **kw)
 
     t0 = time.time()
     if restitution_zero and scenario.contact.c < RESTITUTION_ZERO_C:
@@ -240,8 +194,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
             say(f"gait overrides {gait_overrides}")
         if impose:
             mp = StepMap("reference", scenario, contact, rtol=1e-8)
-            orbit = solve_orbit(mp, orbit.s, free=free, tol=1e-9, max_iter=30, impose=impose,
-                                workers=workers)
+            orbit = shoot(mp, orbit.s, "reference, from the seed", free=free, tol=1e-9,
+                          max_iter=30, impose=impose)
             say(f"  LM from the seed, free {free}, imposed {impose}: residual "
                 f"{orbit.residual:.2e}, achieved {orbit.achieved()}")
             scenario = replace(scenario, gait=orbit.gait)
@@ -256,8 +210,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         best: Orbit | None = None
         for err, s0, g in cands:
             mp = StepMap("reference", replace(base, gait=g), contact, rtol=1e-8)
-            o = solve_orbit(mp, s0, free=free, tol=1e-9, max_iter=30, impose=impose,
-                            workers=workers)
+            o = shoot(mp, s0, f"reference, from seed {err:.3f}", free=free, tol=1e-9,
+                      max_iter=30, impose=impose)
             say(f"  LM from seed {err:.3f}: residual {o.residual:.2e}, step {o.advance:.3f} m, "
                 f"θ_td {o.theta_td:.4f} rad, max|mult| {o.max_multiplier:.3f}")
             if best is None or o.residual < best.residual:
@@ -283,8 +237,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     if engine_free:
         # slides started where the engine has them in a continuous walk (StepMap notes)
         mp0 = StepMap(engine, scenario, contact).calibrate_slides(orbit.s)
-        o = solve_orbit(mp0, orbit.s, free=tuple(engine_free), tol=tol, max_iter=max_iter, h=h,
-                        workers=workers)
+        o = shoot(mp0, orbit.s, f"{engine}, {'+'.join(engine_free)} free", free=tuple(engine_free),
+                  tol=tol, max_iter=max_iter, h=h)
         scenario = replace(scenario, gait=o.gait)
         mp = mp0.with_gait_obj(o.gait)  # dt = T_step / round(T_step / scenario.dt)
         say(f"{engine}: free {tuple(engine_free)}, dt = T_step/{round(mp.T / mp.dt)}: residual "
@@ -298,8 +252,9 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
         s_start = orbit.s if final is None else final.s
         if engine != "reference":  # slides started where the walk has them (StepMap notes)
             mp_k.calibrate_slides(s_start)
-        o = solve_orbit(mp_k, s_start, free=(), tol=tol, max_iter=max_iter, h=h,
-                        workers=workers)
+        desc = f"{engine}, dt = T_step/{n0 + k}" if dt_k else engine
+        o = shoot(mp_k, s_start, desc, free=(), tol=tol,
+                  max_iter=max_iter, h=h)
         if engine != "reference":
             say(f"{engine}: dt = T_step/{n0 + k}: residual {o.residual:.1e}")
         if final is None or o.residual < final.residual:
@@ -338,119 +293,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     return res
 
 
-# --- the gait file ---------------------------------------------------------------------------
-def _toml_safe(v: Any) -> Any:
-    """``v`` as a TOML value: numpy to Python, a non-finite float as the string "nan" or "inf"."""
-    if isinstance(v, bool):
-        return v
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        return v if math.isfinite(v) else ("nan" if math.isnan(v) else "inf")
-    if isinstance(v, str):
-        return v
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_toml_safe(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): _toml_safe(x) for k, x in v.items()}
-    raise TypeError(f"cannot write {type(v)} to TOML")
-
-
-def gait_toml(tables: dict[str, dict[str, Any]], comments: Sequence[str] = ()) -> str:
-    """A gait file's text: ``comments`` as leading ``#`` lines, then the tables (tomli_w)."""
-    body = tomli_w.dumps({name: {k: _toml_safe(v) for k, v in table.items()}
-                          for name, table in tables.items()})
-    return "".join(f"# {c}\n" for c in comments) + ("\n" if comments else "") + body
-
-
-def write_gait(res: TuneResult, path: str | Path) -> Path:
-    """Write a tuned gait file (see the module docstring for the tables)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sc, o = res.scenario, res.orbit
-    mp = StepMap(res.engine, sc, res.contact)
-    q0, qd0 = mp.state(o.s) if res.initial is None else res.initial
-    orbit = {
-        "engine": res.engine, "contact": res.contact, "dt": res.dt,
-        "residual": o.residual, "converged": o.converged,
-        "multipliers_re": [float(m.real) for m in o.multipliers],
-        "multipliers_im": [float(m.imag) for m in o.multipliers],
-        "max_multiplier": o.max_multiplier, "stable": o.stable,
-        "steps_before_fall": res.steps_before_fall if res.steps_before_fall is not None else -1,
-        "steps_walked": res.steps_walked,
-        "push_mps": [float(k) for k in res.push_steps],
-        "push_steps": [int(v) for v in res.push_steps.values()],
-        "advance_m": o.advance,
-        **({"theta_td_rad": o.theta_td} if math.isfinite(o.theta_td) else {}),
-        **({"free": list(o.free), "imposed": {k: {"target": v, "achieved": o.quantity(k)}
-                                               for k, v in o.imposed.items()}}
-           if o.imposed else {}),
-        "section_names": list(SECTION_NAMES), "section": [float(x) for x in o.s],
-        "q0": [float(x) for x in q0], "qd0": [float(x) for x in qd0],
-        "command": res.command,
-    }
-    tables = {"gait": asdict(sc.gait), "contact": asdict(sc.contact),
-              "ground": {"slope": sc.ground.slope}, "orbit": orbit}
-    comments = [f"tuned gait: scenario {sc.name}, engine {res.engine}, {res.contact} contact",
-                f"regenerate: {res.command}"]
-    path.write_text(gait_toml(tables, comments), encoding="utf-8")
-    return path
-
-
-def scenario_of(path: str | Path) -> str:
-    """The built-in scenario a gait file ``<scenario>-<name…>.toml`` belongs to: the longest
-    dash-separated prefix of its name that is one (``level-hc-mujoco-shared`` → ``level-hc``),
-    else the first part (which :func:`load_gait` then reports as unknown)."""
-    from bipedbench.scenarios.scenario import builtin_names
-
-    parts, known = Path(path).stem.split("-"), set(builtin_names())
-    return next(("-".join(parts[:k]) for k in range(len(parts), 0, -1)
-                 if "-".join(parts[:k]) in known), parts[0])
-
-
-def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scenario, dict]:
-    """A stored gait file applied to ``scenario`` (default: the file's scenario by name).
-
-    Returns (scenario with [gait], [contact], [ground] and [control] applied, the [orbit] table).
-    Start a run on the orbit with ``initial=(np.array(orbit["q0"]), np.array(orbit["qd0"]))``.
-    """
-    from bipedbench.config import build
-    from bipedbench.errors import SpecError
-    from bipedbench.scenarios.scenario import load_scenario, read_gait_file
-    from bipedbench.spec import ContactParams, Ground
-
-    path = Path(path)
-    data = read_gait_file(path)
-    if scenario is None:
-        scenario = load_scenario(scenario_of(path))
-    contact = data.get("contact", {})
-    try:
-        scen = replace(scenario, gait=build(Gait, data["gait"], "gait"),
-                       contact=build(ContactParams, contact, "contact"),
-                       ground=build(Ground, data.get("ground", {"slope": scenario.ground.slope}),
-                                    "ground"),
-                       control=build(Control, data.get("control", {}), "control"))
-    except SpecError as err:
-        raise err.with_source(str(path)) from None
-    return scen, data.get("orbit", {})
-
-
-def stored_orbit(scenario: Scenario, orbit: dict) -> Orbit:
-    """A gait file's ``[orbit]`` table (from :func:`load_gait`) as an :class:`Orbit` for
-    ``scenario``'s gait; the Jacobian is not stored (identity)."""
-    mult = np.array(orbit.get("multipliers_re", [])) + 1j * np.array(orbit.get("multipliers_im", []))
-    imposed = {k: float(v["target"]) for k, v in orbit.get("imposed", {}).items()}
-    return Orbit(s=np.array(orbit["section"]), gait=scenario.gait, residual=orbit["residual"],
-                 multipliers=mult, jacobian=np.eye(NS), advance=orbit.get("advance_m", 0.0),
-                 converged=bool(orbit.get("converged", True)), iterations=0,
-                 engine=orbit["engine"], free=tuple(orbit.get("free", ())),
-                 theta_td=float(orbit.get("theta_td_rad", math.nan)), imposed=imposed)
-
-
-__all__ = ["INITIAL_FIELDS", "ORBIT_FREE", "RESTITUTION_ZERO_C", "TuneResult", "engine_gaits_dir",
-           "gait_path", "gait_toml", "gaits_dir", "load_gait", "seed_search", "step_map_resolution",
-           "scenario_of", "stored_orbit", "tune", "walk_from", "write_gait"]
+__all__ = ["INITIAL_FIELDS", "ORBIT_FREE", "RESTITUTION_ZERO_C", "seed_search",
+           "step_map_resolution", "tune", "walk_from"]
 
 
 def _main_args(args: list[str]) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from bipedbench.scenarios.gait import JointProgram, initial_state  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario  # noqa: E402
 from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
 from bipedbench.state import NQ, PHI0, PRESCRIBED, Z, foot_kinematics  # noqa: E402
-from bipedbench.tuning.tune import engine_gaits_dir, gait_path  # noqa: E402
+from bipedbench.tuning.gait_file import engine_gaits_dir, gait_path  # noqa: E402
 
 from bipedbench_box2d.adapter import Box2dEngine  # noqa: E402
 
@@ -48,10 +48,10 @@ def test_the_plugin_ships_its_own_gaits():
 def test_a_borrowed_gait_is_announced(capfd, monkeypatch, tmp_path):
     """Without box2d gaits (an empty gait folder) a level run borrows the reference's and says
     so, once, on stderr and in the scenario (the result row's ``gait_warning``)."""
-    import bipedbench.tuning.tune as tune
+    import bipedbench.tuning.gait_file as gait_file
 
-    core = tune.engine_gaits_dir
-    monkeypatch.setattr(tune, "engine_gaits_dir", lambda e: tmp_path if e == "box2d" else core(e))
+    core = gait_file.engine_gaits_dir
+    monkeypatch.setattr(gait_file, "engine_gaits_dir", lambda e: tmp_path if e == "box2d" else core(e))
     scen = resolve_scenario("level", engine="box2d", contact="shared")
     assert scen.gait_source == "level-reference-shared.toml"
     assert "box2d has no tuned gait for level (shared contact)" in scen.gait_warning
