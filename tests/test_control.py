@@ -21,11 +21,12 @@ from bipedbench.scenarios.control import (
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.gait import JointProgram
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario
-from bipedbench.tuning.tune import engine_gaits_dir, gaits_dir
+from bipedbench.tuning.gait_file import engine_gaits_dir, gaits_dir
 
 ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake", "box2d")
 COMBINATIONS = [(s, e, c) for s in ("level", "slope") for e in ENGINES
                 for c in ("shared", "native") if not (e == "reference" and c == "native")]
+COMBINATIONS += [("level-hc-feedback", e, "shared") for e in ENGINES]
 #: the default comparison's combinations without a design that holds, and the measurement why
 #: (docs/control.md): no fixed point to design about, or a step map too rough to linearize
 NO_DESIGN = {
