@@ -6,12 +6,21 @@ import pytest
 
 from bipedbench.engines.registry import describe, entries
 
+#: engines whose per-engine checks run in their plugin's own tests, each in its own process,
+#: and why: not in this process
+OWN_PROCESS = {
+    "mjx": "JAX's threads do not survive the harness's forked workers: plugins/mjx/tests runs "
+           "its conformance suite (`bipedbench check-engine mjx`) in a process of its own",
+}
+
 
 def engine_params() -> list:
-    """Every registered engine; one that does not import here is a visible skip, never dropped."""
+    """Every registered engine; one that does not import here, or whose checks run in a
+    process of their own, is a visible skip, never dropped."""
     params = []
     for name in entries():
         info = describe(name)
-        marks = [] if info["available"] else [pytest.mark.skip(reason=info["reason"])]
+        reason = info["reason"] if not info["available"] else OWN_PROCESS.get(name)
+        marks = [pytest.mark.skip(reason=reason)] if reason else []
         params.append(pytest.param(name, id=name, marks=marks))
     return params

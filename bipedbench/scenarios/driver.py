@@ -17,6 +17,7 @@ import math
 import time
 import traceback
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -91,6 +92,21 @@ class Recording:
     @property
     def sim_s(self) -> float:
         return float(self.t[-1] + self.dt) if len(self.t) else 0.0
+
+
+@runtime_checkable
+class BatchRollout(Protocol):
+    """An engine adapter class that also runs many starts of one scenario as one batched
+    rollout (``bipedbench stability --batch`` runs a basin slice through it).
+
+    ``run_batch(scenario, contact, duration, initials)`` returns one :class:`Recording` per
+    (q, qd) start, as :func:`run` ``(name, scenario, contact, duration=duration,
+    initial=start)`` gives it (same fields, falls cut as :func:`run` cuts them).
+    """
+
+    @classmethod
+    def run_batch(cls, scenario: Scenario, contact: str, duration: float,
+                  initials: list[tuple[np.ndarray, np.ndarray]]) -> list[Recording]: ...
 
 
 def fall_reason(q: np.ndarray, ground: Ground) -> str | None:

@@ -1,0 +1,63 @@
+"""The shared contact law of :mod:`bipedbench.contact` in JAX, for the batched rollout's scan.
+
+The same equations as :meth:`bipedbench.contact.ContactLaw.force` (explicit friction) on both
+feet at once: δ = −p·n, v_n = v·n, v_t = v·t, F_n = δ·(k − k_d·v_n) − c·v_n where δ > 0 and
+that is > 0, else 0; F_t = −μ·F_n·tanh(v_t/v_eps); F = F_n·n + F_t·t (N, world frame), with
+(k, c, k_d) from :func:`bipedbench.contact.normal_terms`. The stateful parts of the law (implicit
+friction, the ``ahead`` touchdown rule) are not ported: :func:`check_supported` says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax.numpy as jnp
+from bipedbench.contact import normal_terms
+from bipedbench.errors import Unsupported
+from bipedbench.spec import ContactParams, Ground
+
+from bipedbench_mjx.jaxsetup import jax
+
+Law = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array, jax.Array]]
+
+
+def check_supported(params: ContactParams) -> None:
+    """Raise :class:`Unsupported` for the parts of the law the JAX port does not have."""
+    if params.friction != "explicit":
+        raise Unsupported("mjx batch: only the explicit friction of the shared law is ported to JAX")
+    if params.touchdown != "anywhere":
+        raise Unsupported("mjx batch: the 'ahead' touchdown rule is not ported to JAX")
+
+
+def make_law(params: ContactParams, ground: Ground) -> Law:
+    """``law(pos, vel) -> (F (2, 2) N, F_n (2,) N, δ (2,) m)`` for feet at ``pos`` (2, 2) m
+    moving at ``vel`` (2, 2) m/s, world (x, z)."""
+    check_supported(params)
+    k, c, kd = normal_terms(params)
+    mu, v_eps = params.mu, params.v_eps
+    nx, nz = ground.normal
+
+    def law(pos: jax.Array, vel: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        delta = -(pos[:, 0] * nx + pos[:, 1] * nz)
+        vn = vel[:, 0] * nx + vel[:, 1] * nz
+        raw = delta * (k - kd * vn) - c * vn
+        fn = jnp.where((delta > 0.0) & (raw > 0.0), raw, 0.0)
+        vt = vel[:, 0] * nz - vel[:, 1] * nx
+        ft = -mu * fn * jnp.tanh(vt / v_eps)
+        return jnp.stack([fn * nx + ft * nz, fn * nz - ft * nx], axis=1), fn, delta
+
+    return law
+
+
+def feet(q: jax.Array, qd: jax.Array, s0: float) -> tuple[jax.Array, jax.Array]:
+    """World positions and velocities (2, 2) of both feet from the state (q, qd) in
+    :mod:`bipedbench.state` order (the kinematics of :func:`bipedbench.state.feet_flat`)."""
+    phi, w = q[2:4], qd[2:4]
+    s, sd = s0 + q[4:6] + q[6:8], qd[4:6] + qd[6:8]
+    sp, cp = jnp.sin(phi), jnp.cos(phi)
+    pos = jnp.stack([q[0] + s * sp, q[1] - s * cp], axis=1)
+    vel = jnp.stack([qd[0] + sd * sp + s * cp * w, qd[1] - sd * cp + s * sp * w], axis=1)
+    return pos, vel
+
+
+__all__ = ["Law", "check_supported", "feet", "make_law"]
