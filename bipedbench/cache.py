@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bipedbench.io import atomic_write
-from bipedbench.scenarios.driver import Recording
+from bipedbench.scenarios.recording import Recording
 from bipedbench.trial import clear_trial_files, save_trial
 
 ROW_KEYS = ("engine", "scenario", "contact", "status")  #: the keys every result row has, as str

@@ -8,6 +8,7 @@ the dotted field, the value and the rule.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -69,21 +70,24 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def vector(length: int, doc: str = "") -> Any:
-    """A field holding exactly ``length`` finite numbers (empty = not given)."""
+def vector(length: int | None, doc: str = "") -> Any:
+    """A field holding exactly ``length`` finite numbers (empty = not given), or any number
+    of them with ``length`` None."""
     return field(default=(), metadata={"length": length, "doc": doc})
 
 
 def check_value(path: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
     """``value`` for the field at dotted ``path`` of type ``tp``, checked by the rule in ``meta``."""
     if typing.get_origin(tp) is tuple:
+        length = meta["length"]
+        count = "" if length is None else f"{length} "
         if not isinstance(value, (list, tuple)):
-            raise SpecError(path, value, f"must be a list of {meta['length']} numbers")
-        if value and len(value) != meta["length"]:
-            raise SpecError(path, value, f"must have exactly {meta['length']} numbers")
+            raise SpecError(path, value, f"must be a list of {count}numbers")
+        if value and length is not None and len(value) != length:
+            raise SpecError(path, value, f"must have exactly {length} numbers")
         for v in value:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise SpecError(path, value, f"must be a list of {meta['length']} finite numbers")
+                raise SpecError(path, value, f"must be a list of {count}finite numbers")
         return tuple(float(v) for v in value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -116,6 +120,9 @@ def check_value(path: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise SpecError(path, value, f"must be a table of {_type_name(tp)} fields")
+        pick = getattr(tp, "table_class", None)  # a polymorphic table picks its class
+        if pick is not None:
+            tp, value = pick(path, value)
         return build(tp, value, path)
     raise TypeError(f"unsupported field type {tp!r} at {path}")  # programming error
 
@@ -150,8 +157,11 @@ def build(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
 
 
 def to_dict(obj: Any) -> dict[str, Any]:
-    """A dataclass as a plain nested dict (TOML-writable)."""
-    return dataclasses.asdict(obj)
+    """A dataclass as a plain nested dict (TOML-writable); a table that picks its class by a
+    key (``table_class``, e.g. a terrain other than the line) carries that key (``table_tag``)."""
+    out = {f.name: to_dict(v) if dataclasses.is_dataclass(v) else copy.deepcopy(v)
+           for f in dataclasses.fields(obj) for v in (getattr(obj, f.name),)}
+    return {**getattr(obj, "table_tag", {}), **out}
 
 
 def replace_path(obj: T, dotted: str, value: Any, path: str = "") -> T:

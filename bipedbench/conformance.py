@@ -23,7 +23,7 @@ from bipedbench.engines.registry import get_engine
 from bipedbench.scenarios.driver import simulate
 from bipedbench.scenarios.gait import Gait, JointProgram, initial_state
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Ground, Terrain
 from bipedbench.state import NQ, PHI0, PHI1, PRESCRIBED, X, Z
 
 #: The one tolerance table: check -> (tolerance, unit, what is compared)
@@ -94,7 +94,7 @@ def _slope_scenario() -> Scenario:
 
 
 def _setup(spec: BipedSpec, mode: str, dt: float = 1e-4, fixed_hip: bool = False,
-           ground: Ground | None = None, contact: ContactParams | None = None) -> SimSetup:
+           ground: Terrain | None = None, contact: ContactParams | None = None) -> SimSetup:
     return SimSetup(spec, ground or Ground(), contact or _contact(), mode, dt,  # type: ignore[arg-type]
                     fixed_hip)
 

@@ -1,9 +1,10 @@
 """The shared contact law, the one function every engine and the reference use.
 
-A point foot at world position p (m) with velocity v (m/s) against the ground line through
-the origin with unit normal n and tangent t:
+A point foot at world position p (m) with velocity v (m/s) against the ground: the piece of
+the terrain (:mod:`bipedbench.terrain`) under the foot, through point o with unit normal n and
+tangent t:
 
-    δ   = −p·n                     penetration (m)
+    δ   = −(p − o)·n               penetration (m)
     v_n = v·n,  v_t = v·t
     F_n = max(0, k·δ − c·v_n)          if δ > 0, else 0   (law = kelvin-voigt, never pulls)
     F_n = max(0, k·δ·(1 + d·δ̇)), δ̇ = −v_n, if δ > 0, else 0   (law = hunt-crossley)
@@ -38,7 +39,7 @@ import math
 
 import numpy as np
 
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Terrain
 from bipedbench.state import ANKLE0, KNEE0, PHI0
 
 #: Newton iterations of the implicit friction's slip equation at most (it converges in ~3–6)
@@ -69,8 +70,8 @@ def hunt_crossley_restitution(dv: float) -> float:
     return -math.expm1(0.5 * (lo + hi)) / dv
 
 
-def tangential_masses(q, spec: BipedSpec, ground: Ground) -> tuple[float, float]:
-    """kg, each foot's effective mass along the ground tangent, 1/m_i = J_i M⁻¹ J_iᵀ.
+def tangential_masses(q, spec: BipedSpec, ground: Terrain) -> tuple[float, float]:
+    """kg, each foot's effective mass along the ground's nominal tangent, 1/m_i = J_i M⁻¹ J_iᵀ.
 
     M is the free walker's mass matrix in (x, z, φ0, φ1) with the knee and ankle slides
     prescribed (the reference's S1, S2 terms), J_i the foot's tangential velocity row, q the
@@ -127,17 +128,18 @@ DISARMED, ARMED, IN_CONTACT = 0, 1, 2
 
 
 class ContactLaw:
-    """The shared law bound to one ground line.
+    """The shared law bound to one terrain.
 
     :meth:`force` is the law for one foot. :meth:`feet` evaluates both feet and
     applies the touchdown rule: with ``touchdown = "ahead"`` a foot out of contact is
-    *disarmed* while it is behind the other foot along the ground (its contact is ignored),
+    *disarmed* while it is behind the other foot along the ground's nominal tangent (its
+    contact is ignored),
     *armed* once it passes ahead, and in contact from its next touchdown until its normal
     force returns to zero. That state and, for implicit friction, each foot's slip and
     friction impulse of its previous call (Δv_free) are the law's only memory: one law per run.
     """
 
-    def __init__(self, params: ContactParams, ground: Ground, dt: float | None = None,
+    def __init__(self, params: ContactParams, ground: Terrain, dt: float | None = None,
                  body: BipedSpec | None = None):
         """``dt`` (s) is the step of a fixed-step engine applying the law: with
         ``friction = "implicit"`` it and ``body`` (for the feet's effective masses) make
@@ -145,6 +147,7 @@ class ContactLaw:
         self.params = params
         self.ground = ground
         self._n = ground.normal
+        self._piece = ground.frame_lookup()  #: px m -> the piece under it, (x0, z0, nx, nz)
         self.gated = params.touchdown == "ahead"
         self._state: list[int] | None = None
         self._k, self._c, self._kd = normal_terms(params)
@@ -176,8 +179,8 @@ class ContactLaw:
         """Ground force on ``foot`` (0 or 1) at (px, pz) m moving at (vx, vz) m/s:
         (F_x, F_z, F_n) in N, world frame. The explicit evaluation; an implicit law binds
         :meth:`_force_implicit` in its place at construction."""
-        nx, nz = self._n
-        delta = -(px * nx + pz * nz)
+        x0, z0, nx, nz = self._piece(px)
+        delta = -((px - x0) * nx + (pz - z0) * nz)
         if delta <= 0.0:
             return 0.0, 0.0, 0.0
         vn = vx * nx + vz * nz
@@ -192,9 +195,9 @@ class ContactLaw:
     def _force_implicit(self, px: float, pz: float, vx: float, vz: float,
                         foot: int = 0) -> tuple[float, float, float]:
         """:meth:`force` with tanh at the end-of-step slip (see the module docstring)."""
-        nx, nz = self._n
+        x0, z0, nx, nz = self._piece(px)
         vt = vx * nz - vz * nx
-        delta = -(px * nx + pz * nz)
+        delta = -((px - x0) * nx + (pz - z0) * nz)
         vn = vx * nx + vz * nz
         fn = delta * (self._k - self._kd * vn) - self._c * vn if delta > 0.0 else 0.0
         if fn <= 0.0:
@@ -266,9 +269,9 @@ class ContactLaw:
             adapter.step(targets_pos[n], targets_vel[n], forces)
 
     def penetration(self, px: float, pz: float) -> float:
-        """m, δ = −p·n (positive inside the ground)."""
-        nx, nz = self._n
-        return -(px * nx + pz * nz)
+        """m, δ = −(p − o)·n (positive inside the ground)."""
+        x0, z0, nx, nz = self._piece(px)
+        return -((px - x0) * nx + (pz - z0) * nz)
 
 
 def sample_every(dt: float) -> int:

@@ -16,8 +16,9 @@ import json
 import math
 from dataclasses import dataclass, field
 
-from bipedbench.config import nonnegative, num, positive, to_dict, within
+from bipedbench.config import nonnegative, num, positive, to_dict
 from bipedbench.errors import SpecError
+from bipedbench.terrain import Ground, Terrain
 
 
 @dataclass(frozen=True)
@@ -136,27 +137,6 @@ class BipedSpec:
 
 
 @dataclass(frozen=True)
-class Ground:
-    """The ground line through the origin at slope α (rad, positive uphill towards +x)."""
-
-    slope: float = num(0.0, within(-0.5, 0.5, "rad"), "rad, uphill positive")
-
-    @property
-    def normal(self) -> tuple[float, float]:
-        """Unit normal (x, z), pointing out of the ground."""
-        return (-math.sin(self.slope), math.cos(self.slope))
-
-    @property
-    def tangent(self) -> tuple[float, float]:
-        """Unit tangent (x, z), pointing forward along the ground."""
-        return (math.cos(self.slope), math.sin(self.slope))
-
-    def height(self, x: float) -> float:
-        """m, ground z at world x."""
-        return x * math.tan(self.slope)
-
-
-@dataclass(frozen=True)
 class ContactParams:
     """The shared contact law's parameters, also the target of native mapping."""
 
@@ -202,4 +182,4 @@ def spec_hash(*parts: object) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
-__all__ = ["BipedSpec", "ContactParams", "Ground", "spec_hash"]
+__all__ = ["BipedSpec", "ContactParams", "Ground", "Terrain", "spec_hash"]

@@ -11,12 +11,13 @@ from typing import Any
 import numpy as np
 
 from bipedbench.config import to_dict
-from bipedbench.engines.base import mode_capability
+from bipedbench.engines.base import SimSetup, mode_capability, terrain_unsupported
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import EngineUnavailable
 from bipedbench.io import atomic_write
 from bipedbench.reports.metrics import analyze, compute_metrics, trajectory_frame
-from bipedbench.scenarios.driver import Recording, run
+from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.recording import Recording
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import spec_hash
 
@@ -69,6 +70,11 @@ def run_trial(
     if mode_capability(contact) not in cls.capabilities:
         return {**base, "engine_version": cls.engine_version(), "status": "unsupported",
                 "reason": f"{engine} has no {contact} contact"}, None
+    why = terrain_unsupported(cls, SimSetup(scenario.body, scenario.ground, scenario.contact,
+                                            contact))  # type: ignore[arg-type]
+    if why is not None:
+        return {**base, "engine_version": cls.engine_version(), "status": "unsupported",
+                "reason": why}, None
     if duration is not None or dt is not None:
         overrides = {}
         if duration is not None:

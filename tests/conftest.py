@@ -14,13 +14,21 @@ OWN_PROCESS = {
 }
 
 
+#: engines whose per-engine checks are in the slow set (`pytest -m slow`, which CI runs), and why
+SLOW_ENGINES = {
+    "drake": "a Drake step costs ~10x the other engines' (its per-engine checks here: ~40 s)",
+}
+
+
 def engine_params() -> list:
     """Every registered engine; one that does not import here, or whose checks run in a
-    process of their own, is a visible skip, never dropped."""
+    process of their own, is a visible skip, never dropped; a slow engine's are in the slow set."""
     params = []
     for name in entries():
         info = describe(name)
         reason = info["reason"] if not info["available"] else OWN_PROCESS.get(name)
         marks = [pytest.mark.skip(reason=reason)] if reason else []
+        if name in SLOW_ENGINES:
+            marks.append(pytest.mark.slow)
         params.append(pytest.param(name, id=name, marks=marks))
     return params

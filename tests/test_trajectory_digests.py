@@ -29,12 +29,6 @@ from .conftest import engine_params
 PINS = Path(__file__).parent / "data" / "trajectory_digests.json"
 DURATION = 2.0  #: s
 PIN = os.environ.get("BIPEDBENCH_PIN_DIGESTS") == "1"
-SLOW = {"drake"}  #: engines whose two 2 s runs take ~10 s: in the slow set
-
-
-def _engines() -> list:
-    return [pytest.param(*p.values, marks=[*p.marks, pytest.mark.slow], id=p.id)
-            if p.values[0] in SLOW else p for p in engine_params()]
 
 
 def trajectory_digest(engine: str, contact: str) -> str:
@@ -52,7 +46,7 @@ def _pins() -> dict:
 
 
 @pytest.mark.parametrize("contact", CONTACT_MODES)
-@pytest.mark.parametrize("engine", _engines())
+@pytest.mark.parametrize("engine", engine_params())
 def test_level_trajectory_is_bit_identical_to_its_pin(engine, contact):
     info = describe(engine)
     if mode_capability(contact) not in info["capabilities"]:

@@ -60,7 +60,7 @@ from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Terrain
 
 ContactMode = Literal["shared", "native", "off"]
 CONTACT_MODES: tuple[str, ...] = ("shared", "native")
@@ -72,12 +72,24 @@ class Capability:
     SHARED_CONTACT = "shared_contact"  #: accepts external foot forces (the shared law)
     NATIVE_CONTACT = "native_contact"  #: has its own foot-ground contact
     NATIVE_COMPLIANT = "native_compliant"  #: native contact takes a stiffness in N/m
+    #: native contact on any terrain's pieces (without it, native contact on a straight ground only)
+    NATIVE_TERRAIN = "native_terrain"
     NO_CONTACT = "no_contact"  #: can run with contact off (free fall)
     FIXED_HIP = "fixed_hip"  #: can pin the hip to the world (pendulum checks)
     JOINT_FORCES = "joint_forces"  #: reports the prescribed slides' forces
     NATIVE_2D = "native_2d"  #: a 2D engine (no plane constraint needed)
     CONTINUOUS = "continuous"  #: integrates a whole program at once (``simulate``)
     DETERMINISTIC = "deterministic"  #: identical runs are bit-identical
+
+
+def terrain_unsupported(cls: type, setup: SimSetup) -> str | None:
+    """Why adapter ``cls`` cannot run ``setup``'s ground in its contact mode, or None: a native
+    contact without ``native_terrain`` builds a straight ground only."""
+    if (setup.mode == "native" and not setup.ground.straight
+            and Capability.NATIVE_TERRAIN not in cls.capabilities):
+        return (f"engine '{cls.name}': its native contact builds a straight ground only, not "
+                f"{setup.ground.describe()} (run it in shared contact)")
+    return None
 
 
 def mode_capability(mode: str) -> str:
@@ -94,7 +106,7 @@ class SimSetup:
     """What an adapter is built from. Units SI."""
 
     spec: BipedSpec
-    ground: Ground
+    ground: Terrain
     contact: ContactParams
     mode: ContactMode = "shared"
     dt: float = 1e-4

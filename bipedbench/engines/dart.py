@@ -59,6 +59,12 @@ GROUND_BOX = (200.0, 1.0, 2.0)
 _dyn = dartpy.dynamics
 
 
+
+def _rot_z(angle: float) -> np.ndarray:
+    """R_z(angle): DART's sagittal plane is its x–y plane, y up."""
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
 class DartEngine:
     """The biped in DART."""
 
@@ -70,6 +76,7 @@ class DartEngine:
         Capability.FIXED_HIP,
         Capability.JOINT_FORCES,
         Capability.DETERMINISTIC,
+        Capability.NATIVE_TERRAIN,
     })
     native_mapping = (
         NativeMapping("k", False, "rigid LCP contact (BoxedLcpConstraintSolver): no stiffness"),
@@ -205,24 +212,37 @@ class DartEngine:
             dynamics.setRestitutionCoeff(0.0)
             self._foot_names[f"foot{i}_sphere"] = i
             self._foot_nodes.append(node)
-        alpha = self.setup.ground.slope
-        nx, nz = -math.sin(alpha), math.cos(alpha)
-        half = GROUND_BOX[1] / 2.0
-        # top face through -r·n (native penetration of the sphere = δ of the foot point)
-        centre = -(spec.foot_radius + half) * np.array([nx, nz, 0.0])
         ground = _dyn.Skeleton("ground")
         weld, body = ground.createWeldJointAndBodyNodePair()
-        tf = weld.getTransformFromParentBodyNode()
-        c, s = math.cos(alpha), math.sin(alpha)
-        tf.set_rotation(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))  # R_z(α)
-        tf.set_translation(centre)
-        weld.setTransformFromParentBodyNode(tf)
-        node = body.createShapeNode(_dyn.BoxShape(np.array(GROUND_BOX)), "ground_box")
-        self._ground_node = node
-        node.createCollisionAspect()
-        dynamics = node.createDynamicsAspect()
-        dynamics.setFrictionCoeff(mu)
-        dynamics.setRestitutionCoeff(0.0)
+        if self.setup.ground.straight:
+            alpha = self.setup.ground.slope
+            nx, nz = -math.sin(alpha), math.cos(alpha)
+            half = GROUND_BOX[1] / 2.0
+            # top face through -r·n (native penetration of the sphere = δ of the foot point)
+            centre = -(spec.foot_radius + half) * np.array([nx, nz, 0.0])
+            tf = weld.getTransformFromParentBodyNode()
+            tf.set_rotation(_rot_z(alpha))
+            tf.set_translation(centre)
+            weld.setTransformFromParentBodyNode(tf)
+            boxes = [(GROUND_BOX, None)]
+        else:  # one box per piece, its top face the piece shifted by −r
+            slabs = self.setup.ground.slabs(spec.foot_radius, GROUND_BOX[1] / 2.0)
+            boxes = [((2.0 * b.half_length, 2.0 * b.half_thickness, GROUND_BOX[2]), b)
+                     for b in slabs]
+        for k, (size, slab) in enumerate(boxes):
+            node = body.createShapeNode(_dyn.BoxShape(np.array(size)),
+                                        "ground_box" if k == 0 else f"ground_box{k}")
+            if slab is not None:
+                tf = node.getRelativeTransform()
+                tf.set_rotation(_rot_z(slab.angle))
+                tf.set_translation(np.array([slab.cx, slab.cz, 0.0]))
+                node.setRelativeTransform(tf)
+            if k == 0:
+                self._ground_node = node
+            node.createCollisionAspect()
+            dynamics = node.createDynamicsAspect()
+            dynamics.setFrictionCoeff(mu)
+            dynamics.setRestitutionCoeff(0.0)
         ground.setMobile(False)
         self._world.addSkeleton(ground)
 

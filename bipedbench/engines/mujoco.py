@@ -71,6 +71,7 @@ class MujocoEngine:
         Capability.FIXED_HIP,
         Capability.JOINT_FORCES,
         Capability.DETERMINISTIC,
+        Capability.NATIVE_TERRAIN,
     })
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = (
         NativeMapping(

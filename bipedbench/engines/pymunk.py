@@ -85,6 +85,7 @@ class PymunkEngine:
         Capability.JOINT_FORCES,
         Capability.NATIVE_2D,
         Capability.DETERMINISTIC,
+        Capability.NATIVE_TERRAIN,
     })
     native_mapping = NATIVE_MAPPING
 

@@ -29,7 +29,8 @@ halves, :func:`solver_iterations`), ``damping`` = 1 (none), sleeping off
 
 Native contact (:data:`NATIVE_MAPPING`): a ``Circle`` of ``foot_radius`` on each foot (both in
 one shape group, so the feet never touch each other) against a static thick ``Segment`` whose
-surface is the ground line shifted by −foot_radius along its normal. pymunk's contact is rigid
+surface is the ground line shifted by −foot_radius along its normal (a terrain of several
+pieces: one static quadrilateral per piece, its top face the piece so shifted). pymunk's contact is rigid
 (inelastic impulses, penetration removed by pseudo-velocities): no stiffness, no damping. The
 pseudo-velocity moves only the foot; the ankle joint then pulls it back with a real velocity,
 so a fast penetration correction becomes real motion: hence the slow :data:`PENETRATION_TAU`.
@@ -53,7 +54,7 @@ import pymunk.batch as pmbatch
 from pymunk._chipmunk_cffi import ffi, lib
 
 from bipedbench.engines.base import NativeMapping, SimSetup
-from bipedbench.spec import BipedSpec
+from bipedbench.spec import BipedSpec, Terrain
 
 #: velocity-solver (Gauss–Seidel, warm-started) iterations per step without native contact:
 #: the joint tree converges far below what matters here (the slides track to ~4e-8 m;
@@ -218,20 +219,37 @@ def build(setup: SimSetup, legs: Legs) -> Model:
             circle.elasticity = 0.0
             circle.filter = flt
             space.add(circle)
-        nx, nz = setup.ground.normal
-        tx, tz = setup.ground.tangent
-        off = setup.spec.foot_radius + GROUND_HALF_THICKNESS
-        cx, cz = -off * nx, -off * nz
-        half = GROUND_HALF_LENGTH
-        ground = pymunk.Segment(space.static_body, (cx - half * tx, cz - half * tz),
-                                (cx + half * tx, cz + half * tz), GROUND_HALF_THICKNESS)
-        ground.friction = 1.0
-        ground.elasticity = 0.0
-        space.add(ground)
+        for shape in _ground_shapes(space.static_body, setup.ground, setup.spec.foot_radius):
+            shape.friction = 1.0
+            shape.elasticity = 0.0
+            space.add(shape)
     return Model(space, bodies, feet,
                  (slides[0][0]._constraint, slides[1][0]._constraint,
                   slides[0][1]._constraint, slides[1][1]._constraint),
                  (feet[0]._body, feet[1]._body), (feet[0].id, feet[1].id))
+
+
+def _ground_shapes(static: pymunk.Body, ground: Terrain, radius: float) -> list[pymunk.Shape]:
+    """The native ground's static shapes, their surface the terrain shifted by −``radius``
+    (m, the foot circle's) along each piece's normal: one thick segment for a line, else one
+    quadrilateral :data:`GROUND_HALF_THICKNESS` × 2 deep per piece (:meth:`Terrain.slabs`)."""
+    half, thick = GROUND_HALF_LENGTH, GROUND_HALF_THICKNESS
+    if ground.straight:
+        nx, nz = ground.normal
+        tx, tz = ground.tangent
+        off = radius + thick
+        cx, cz = -off * nx, -off * nz
+        return [pymunk.Segment(static, (cx - half * tx, cz - half * tz),
+                               (cx + half * tx, cz + half * tz), thick)]
+    shapes: list[pymunk.Shape] = []
+    for b in ground.slabs(radius, thick, half):
+        (tx, tz), (nx, nz) = (math.cos(b.angle), math.sin(b.angle)), (-math.sin(b.angle),
+                                                                     math.cos(b.angle))
+        shapes.append(pymunk.Poly(static, [
+            (b.cx + u * b.half_length * tx + v * b.half_thickness * nx,
+             b.cz + u * b.half_length * tz + v * b.half_thickness * nz)
+            for u, v in ((-1, 1), (1, 1), (1, -1), (-1, -1))]))
+    return shapes
 
 
 def teardown(space: pymunk.Space) -> None:

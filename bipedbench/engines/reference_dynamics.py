@@ -55,15 +55,17 @@ class WalkerDynamics:
         self.k, self.c, self.kd = normal_terms(p)
         self.mu, self.v_eps = p.mu, p.v_eps
         self.nx, self.nz = setup.ground.normal
+        self.terrain_table = setup.ground.flat_table()
+        self.piece = setup.ground.frame_lookup()  #: px m -> the piece under it, (x0, z0, nx, nz)
 
     def contact(self, i: int, y, d, dd, on: bool) -> tuple[float, float]:
         """Shared-law force on foot i on the branch ``on`` (no clamp inside a branch)."""
         if not on:
             return 0.0, 0.0
         px, pz, vx, vz = foot_motion(y, i, d, dd)
-        nx, nz = self.nx, self.nz
+        x0, z0, nx, nz = self.piece(px)
         vn = vx * nx + vz * nz
-        fn = -(px * nx + pz * nz) * (self.k - self.kd * vn) - self.c * vn
+        fn = -((px - x0) * nx + (pz - z0) * nz) * (self.k - self.kd * vn) - self.c * vn
         vt = vx * nz - vz * nx
         ft = -self.mu * fn * math.tanh(vt / self.v_eps)
         return fn * nx + ft * nz, fn * nz - ft * nx
@@ -129,8 +131,9 @@ class WalkerDynamics:
         and its position along the ground (m)."""
         sp4, sv4, _ = slides(t)
         px, pz, vx, vz = foot_motion(y, i, self.s0 + sp4[i] + sp4[2 + i], sv4[i] + sv4[2 + i])
-        delta = -(px * self.nx + pz * self.nz)
-        vn = vx * self.nx + vz * self.nz
+        x0, z0, nx, nz = self.piece(px)
+        delta = -((px - x0) * nx + (pz - z0) * nz)
+        vn = vx * nx + vz * nz
         fn = delta * (self.k - self.kd * vn) - self.c * vn
         return delta, fn, px * self.nz - pz * self.nx
 

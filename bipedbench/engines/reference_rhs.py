@@ -17,15 +17,18 @@ import math
 import numpy as np
 from numba import njit
 
-#: indices of the body and contact parameters in ``ph`` (see :func:`physics`)
-(PM, PG, PMT, PDT0, PIT, PMS, PDS0, PIS, PMF, PS0, PK, PC, PKD, PMU, PVEPS, PNX, PNZ) = range(17)
+#: indices of the body and contact parameters in ``ph`` (see :func:`physics`); PNX, PNZ the
+#: ground's nominal normal, PTERRAIN the start of its pieces (:meth:`Terrain.flat_table`)
+(PM, PG, PMT, PDT0, PIT, PMS, PDS0, PIS, PMF, PS0, PK, PC, PKD, PMU, PVEPS, PNX, PNZ,
+ PTERRAIN) = range(18)
 
 
 def physics(engine) -> np.ndarray:
-    """The body and contact parameters of a WalkerDynamics, in the order of the P* indices."""
+    """The body, contact and ground parameters of a WalkerDynamics, in the order of the P*
+    indices."""
     e = engine
     return np.array([e.M, e.g, e.mt, e.dt0, e.It, e.ms, e.ds0, e.Is, e.mf, e.s0, e.k, e.c, e.kd,
-                     e.mu, e.v_eps, e.nx, e.nz], dtype=float)
+                     e.mu, e.v_eps, e.nx, e.nz, *e.terrain_table], dtype=float)
 
 
 @njit(cache=True)
@@ -101,12 +104,23 @@ def _foot_motion(y, i, d, dd):
 
 
 @njit(cache=True)
+def _piece(ph, px):
+    """(x0, z0 m, nx, nz) of the ground piece under world x ``px``."""
+    j = PTERRAIN + 1
+    for k in range(int(ph[PTERRAIN]) - 1, 0, -1):
+        if px >= ph[PTERRAIN + 1 + 5 * k]:
+            j = PTERRAIN + 1 + 5 * k
+            break
+    return ph[j + 1], ph[j + 2], ph[j + 3], ph[j + 4]
+
+
+@njit(cache=True)
 def _contact(ph, y, i, d, dd):
     """Shared-law force (F_x, F_z) N on foot i at distance d (m, rate dd m/s) from the hip."""
     px, pz, vx, vz = _foot_motion(y, i, d, dd)
-    nx, nz = ph[PNX], ph[PNZ]
+    x0, z0, nx, nz = _piece(ph, px)
     vn = vx * nx + vz * nz
-    fn = -(px * nx + pz * nz) * (ph[PK] - ph[PKD] * vn) - ph[PC] * vn
+    fn = -((px - x0) * nx + (pz - z0) * nz) * (ph[PK] - ph[PKD] * vn) - ph[PC] * vn
     vt = vx * nz - vz * nx
     ft = -ph[PMU] * fn * math.tanh(vt / ph[PVEPS])
     return fn * nx + ft * nz, fn * nz - ft * nx
@@ -177,11 +191,11 @@ def foot(p, ph, i, t, y, sl):
     ground (m)."""
     slides(p, t, sl)
     px, pz, vx, vz = _foot_motion(y, i, ph[PS0] + sl[0, i] + sl[0, 2 + i], sl[1, i] + sl[1, 2 + i])
-    nx, nz = ph[PNX], ph[PNZ]
-    delta = -(px * nx + pz * nz)
+    x0, z0, nx, nz = _piece(ph, px)
+    delta = -((px - x0) * nx + (pz - z0) * nz)
     vn = vx * nx + vz * nz
     fn = delta * (ph[PK] - ph[PKD] * vn) - ph[PC] * vn
-    return delta, fn, px * nz - pz * nx
+    return delta, fn, px * ph[PNZ] - pz * ph[PNX]
 
 
 @njit(cache=True)

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Ground, Terrain
 
 #: kg m², own inertia given to point masses (MuJoCo needs a positive inertia on moving bodies)
 POINT_INERTIA = 1e-11
@@ -133,9 +133,32 @@ def _v(*vals: float) -> str:
     return " ".join(_f(v) for v in vals)
 
 
+#: m, half thickness of a terrain piece's floor box (its top face is the contact surface)
+FLOOR_BOX_HALF_THICKNESS = 0.5
+
+
+def _floor_name(k: int) -> str:
+    return "floor" if k == 0 else f"floor{k}"
+
+
+def _floor_geoms(ground: Terrain, r: float) -> list[str]:
+    """The floor's geoms, their surface the terrain shifted by −r (the foot sphere's radius)
+    along each piece's normal, so the sphere's penetration is the foot point's δ: a plane for a
+    straight ground, else one box per piece."""
+    if ground.straight:
+        nx, nz = ground.normal
+        # plane normal = R_y(θ)·(0, 0, 1) = (sin θ, 0, cos θ) = (−sin α, 0, cos α) for θ = −α
+        return [f'    <geom name="floor" type="plane" size="0 0 1" pos="{_v(-r * nx, 0, -r * nz)}" '
+                f'euler="{_v(0, -ground.slope, 0)}" rgba="0.8 0.8 0.8 1" group="0"/>']
+    return [f'    <geom name="{_floor_name(k)}" type="box" '
+            f'size="{_v(b.half_length, 1.0, b.half_thickness)}" pos="{_v(b.cx, 0, b.cz)}" '
+            f'euler="{_v(0, -b.angle, 0)}" rgba="0.8 0.8 0.8 1" group="0"/>'
+            for k, b in enumerate(ground.slabs(r, FLOOR_BOX_HALF_THICKNESS))]
+
+
 def to_mjcf(
     spec: BipedSpec,
-    ground: Ground,
+    ground: Terrain,
     mode: str = "shared",
     dt: float = 1e-4,
     fixed_hip: bool = False,
@@ -166,7 +189,6 @@ def to_mjcf(
             contact, spec.body_weight, foot_inv_weight(spec, dt, fixed_hip), dt
         )
     s0, r, L = spec.foot_offset, spec.foot_radius, spec.leg_length
-    nx, nz = ground.normal
     if hip_pos is None:
         hip_pos = (0.0, L + 2 * r) if fixed_hip else (0.0, 0.0)
     (_, m_half, c_thigh, i_half), (_, _, c_shank, _), (_, m_foot, _, _) = spec.segments()
@@ -203,10 +225,9 @@ def to_mjcf(
     w('    <geom contype="0" conaffinity="0" margin="0" gap="0" group="1"/>')
     w("  </default>")
     w("  <worldbody>")
-    # plane normal = R_y(θ)·(0, 0, 1) = (sin θ, 0, cos θ) = (−sin α, 0, cos α) for θ = −α,
-    # shifted by −r along it so that the sphere's penetration equals the foot point's δ
-    w(f'    <geom name="floor" type="plane" size="0 0 1" pos="{_v(-r * nx, 0, -r * nz)}" '
-      f'euler="{_v(0, -ground.slope, 0)}" rgba="0.8 0.8 0.8 1" group="0"/>')
+    floors = _floor_geoms(ground, r)
+    for line in floors:
+        w(line)
     hx, hz = hip_pos
     w(f'    <body name="hip" pos="{_v(hx, 0, hz)}">')
     if not fixed_hip:
@@ -243,10 +264,12 @@ def to_mjcf(
         assert native is not None
         w("  <contact>")
         for leg in LEGS:
-            w(f'    <pair name="floor_foot{leg}" geom1="floor" geom2="foot{leg}" condim="3" '
-              f'friction="{_v(native.friction, native.friction, 0, 0, 0)}" '
-              f'solref="{_v(*native.solref)}" solreffriction="{_v(*native.solreffriction)}" '
-              f'solimp="{_v(*native.solimp)}" margin="0" gap="0"/>')
+            for k in range(len(floors)):
+                floor = _floor_name(k)
+                w(f'    <pair name="{floor}_foot{leg}" geom1="{floor}" geom2="foot{leg}" condim="3" '
+                  f'friction="{_v(native.friction, native.friction, 0, 0, 0)}" '
+                  f'solref="{_v(*native.solref)}" solreffriction="{_v(*native.solreffriction)}" '
+                  f'solimp="{_v(*native.solimp)}" margin="0" gap="0"/>')
         w("  </contact>")
     w("  <equality>")
     for joint in SLIDES:
@@ -255,8 +278,10 @@ def to_mjcf(
     w("  </equality>")
     if mode == "native":
         w("  <sensor>")
+        # the floor geoms are the world body's only ones: body1="world" sums their forces
+        source = 'geom1="floor"' if len(floors) == 1 else 'body1="world"'
         for leg in LEGS:
-            w(f'    <contact name="grf{leg}" geom1="floor" geom2="foot{leg}" data="force" '
+            w(f'    <contact name="grf{leg}" {source} geom2="foot{leg}" data="force" '
               'reduce="netforce"/>')
         w("  </sensor>")
     if not fixed_hip:

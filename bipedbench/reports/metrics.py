@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from bipedbench.reports.steps import find_steps, step_table
-from bipedbench.scenarios.driver import Recording
+from bipedbench.scenarios.recording import Recording
 from bipedbench.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 
 #: headline metric -> the step-table column it is the steady median of

@@ -8,7 +8,7 @@ import numpy as np
 
 from bipedbench.reports.metrics import analyze
 from bipedbench.reports.steps import SECTION_COLUMNS, contact_intervals
-from bipedbench.scenarios.driver import Recording
+from bipedbench.scenarios.recording import Recording
 from bipedbench.state import ANKLE0, KNEE0, PHI0, X, Z
 
 SERIES_DT = 0.01  #: s, sampling of the overlaid time series

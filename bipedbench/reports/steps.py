@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from bipedbench.scenarios.driver import Recording
+from bipedbench.scenarios.recording import Recording
 from bipedbench.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 
 BOUNCE_GAP_S = 0.05  #: s, contacts of one foot closer than this are one stance

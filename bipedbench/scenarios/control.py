@@ -31,7 +31,7 @@ import numpy as np
 from bipedbench.config import num, positive
 from bipedbench.errors import SpecError
 from bipedbench.scenarios.gait import Gait, JointProgram
-from bipedbench.spec import BipedSpec, Ground
+from bipedbench.spec import BipedSpec, Terrain
 from bipedbench.state import PHI0, PHI1, X, Z
 
 NS = 7  #: section state size
@@ -96,7 +96,7 @@ def closed_loop_multipliers(jacobian: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.sort(np.abs(np.linalg.eigvals(A - B @ K)))[::-1]
 
 
-def section_state(q: np.ndarray, qd: np.ndarray, ground: Ground) -> np.ndarray:
+def section_state(q: np.ndarray, qd: np.ndarray, ground: Terrain) -> np.ndarray:
     """Section state (7,) of (q, qd), without relabelling."""
     nx, nz = ground.normal
     return np.array([q[X] * nx + q[Z] * nz, q[PHI0], q[PHI1], qd[X], qd[Z], qd[PHI0], qd[PHI1]])
@@ -118,7 +118,7 @@ class SteppedProgram(JointProgram):
     """A joint program whose ankle coefficients change by u_k from section k on, blended over
     the step (see the module docstring). ``inputs[k]`` is u_k (m); steps without one keep 0."""
 
-    def __init__(self, gait: Gait, spec: BipedSpec, ground: Ground):
+    def __init__(self, gait: Gait, spec: BipedSpec, ground: Terrain):
         super().__init__(gait, spec, ground)
         self.period = gait.T_step
         self.inputs: dict[int, np.ndarray] = {}
@@ -186,7 +186,7 @@ class StepToStep(SteppedProgram):
     """A :class:`SteppedProgram` whose input at each section is u_k = −K (s_k − s*, u_{k−1}),
     clipped to ±``control.limit``. ``log`` holds (k, |s_k − s*|_max, u_k) per section."""
 
-    def __init__(self, gait: Gait, spec: BipedSpec, ground: Ground, control: Control):
+    def __init__(self, gait: Gait, spec: BipedSpec, ground: Terrain, control: Control):
         super().__init__(gait, spec, ground)
         self.control = control
         self.ground = ground

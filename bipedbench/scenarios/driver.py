@@ -16,19 +16,19 @@ from __future__ import annotations
 import math
 import time
 import traceback
-from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from bipedbench.contact import ContactLaw
-from bipedbench.engines.base import Capability, SimSetup, mode_capability
+from bipedbench.engines.base import Capability, SimSetup, mode_capability, terrain_unsupported
 from bipedbench.engines.registry import get_engine
 from bipedbench.errors import Unsupported
 from bipedbench.scenarios.control import SteppedProgram, StepToStep, section_dt
 from bipedbench.scenarios.gait import JointProgram, initial_state
+from bipedbench.scenarios.recording import GrfDetail, Recording, Simulation
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import Ground
+from bipedbench.spec import Terrain
 from bipedbench.state import NQ, PHI0, X, Z
 
 FALL_HIP_HEIGHT = 0.6  #: m, hip distance to the ground line below which the walker fell
@@ -36,62 +36,6 @@ FALL_LEG_ANGLE = 1.2  #: rad, leg angle from vertical beyond which the walker fe
 CHECK_EVERY_S = 0.01  #: s, how often a continuous engine's samples are checked for a fall
 RECORD_DT = 1e-3  #: s, default sampling of a recorded run (the state is checked at each sample)
 CONTACT_THRESHOLD_BW = 0.01  #: a foot is in contact while its normal GRF exceeds this, in BW
-
-
-@dataclass
-class GrfDetail:
-    """What the samples of a run miss: per-sample force extremes and located contact events.
-
-    ``n_max``/``n_min`` (n, 2): the largest and smallest ground-normal force on each foot over
-    the engine steps of sample window n (N); ``z_max``/``z_min`` the same for the world
-    vertical force. ``events`` (k, 3): (t s, foot, +1 touchdown / −1 lift-off) of the normal
-    force crossing ``threshold`` N, in time order.
-    """
-
-    n_max: np.ndarray
-    n_min: np.ndarray
-    z_max: np.ndarray
-    z_min: np.ndarray
-    events: np.ndarray
-    threshold: float
-
-    @classmethod
-    def empty(cls, n: int, threshold: float) -> GrfDetail:
-        return cls(np.full((n, 2), np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan),
-                   np.full((n, 2), np.nan), np.empty((0, 3)), threshold)
-
-    def truncated(self, n: int) -> GrfDetail:
-        return GrfDetail(self.n_max[:n], self.n_min[:n], self.z_max[:n], self.z_min[:n],
-                         self.events, self.threshold)
-
-
-@dataclass
-class Recording:
-    """A recorded run: arrays of n samples at t = n·dt (dt = the sampling), plus provenance.
-
-    Row n holds the state at t_n and the ground and joint forces acting at t_n.
-    """
-
-    engine: str
-    engine_version: str
-    scenario: Scenario
-    contact: str
-    dt: float  #: s, the sampling interval of the arrays
-    t: np.ndarray  #: (n,) s
-    q: np.ndarray  #: (n, NQ) generalized positions, see bipedbench.state
-    qd: np.ndarray  #: (n, NQ) generalized velocities
-    grf: np.ndarray  #: (n, 2, 2) ground force on each foot, world (x, z), N
-    joint_force: np.ndarray  #: (n, 4) prescribed slide forces, N (NaN if not reported)
-    status: str  #: walking, fell, diverged, failed
-    reason: str | None = None
-    wall_s: float = 0.0
-    engine_dt: float | None = None  #: s, the engine's time step (dt when None)
-    settings: dict = field(default_factory=dict)
-    detail: GrfDetail | None = None  #: force extremes and contact events (None: not recorded)
-
-    @property
-    def sim_s(self) -> float:
-        return float(self.t[-1] + self.dt) if len(self.t) else 0.0
 
 
 @runtime_checkable
@@ -109,33 +53,19 @@ class BatchRollout(Protocol):
                   initials: list[tuple[np.ndarray, np.ndarray]]) -> list[Recording]: ...
 
 
-def fall_reason(q: np.ndarray, ground: Ground) -> str | None:
-    """Why the state ``q`` counts as fallen or diverged, or None."""
+def fall_reason(q: np.ndarray, ground: Terrain) -> str | None:
+    """Why the state ``q`` counts as fallen or diverged, or None (the hip's height is taken
+    along the normal of the ground piece under it)."""
     if not np.all(np.isfinite(q)):
         return "diverged: non-finite state"
-    nx, nz = ground.normal
-    height = q[X] * nx + q[Z] * nz
+    p = ground.piece_at(q[X])
+    height = (q[X] - p.x0) * p.nx + (q[Z] - p.z0) * p.nz
     if height < FALL_HIP_HEIGHT:
         return f"fell: hip {height:.3f} m from the ground (< {FALL_HIP_HEIGHT} m)"
     for leg in (0, 1):
         if abs(q[PHI0 + leg]) > FALL_LEG_ANGLE:
             return f"fell: leg {leg} at {q[PHI0 + leg]:.3f} rad (beyond {FALL_LEG_ANGLE} rad)"
     return None
-
-
-@dataclass
-class Simulation:
-    """The raw output of :func:`simulate` (see :class:`Recording` for the fields)."""
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    grf: np.ndarray
-    joint_force: np.ndarray
-    status: str
-    reason: str | None
-    wall_s: float
-    detail: GrfDetail
 
 
 def simulate(
@@ -165,6 +95,9 @@ def simulate(
     wall0 = time.perf_counter()
     adapter = None
     try:
+        why = terrain_unsupported(cls, setup)
+        if why is not None:
+            raise Unsupported(why)
         adapter = cls(setup)
         adapter.set_state(q0, qd0)
         if Capability.CONTINUOUS in cls.capabilities:
@@ -236,6 +169,9 @@ def run(
     if isinstance(program, SteppedProgram):  # its steps start on engine steps (and samples)
         dt = section_dt(program.period, dt, every, Capability.CONTINUOUS in cls.capabilities)
     setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
+    why = terrain_unsupported(cls, setup)
+    if why is not None:
+        raise Unsupported(why)
     sim = simulate(cls, setup, program, q0, qd0, duration, stop_on_fall, every)
     return Recording(
         engine=cls.name, engine_version=cls.engine_version(), scenario=scenario,
@@ -384,13 +320,13 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                         zl1 = f1z
                 if (fn0 > thr) is not on0:
                     if on0 is not None:
-                        d = (-(q0x * nx + q0z * nz), -(p0x * nx + p0z * nz)) if shared else (None, None)
+                        d = (law.penetration(q0x, q0z), law.penetration(p0x, p0z)) if shared else (None, None)
                         events.append((_crossing((n - 1) * dt + t_off, dt, pf0, fn0, thr, *d), 0,
                                        -1 if on0 else 1))
                     on0 = fn0 > thr
                 if (fn1 > thr) is not on1:
                     if on1 is not None:
-                        d = (-(q1x * nx + q1z * nz), -(p1x * nx + p1z * nz)) if shared else (None, None)
+                        d = (law.penetration(q1x, q1z), law.penetration(p1x, p1z)) if shared else (None, None)
                         events.append((_crossing((n - 1) * dt + t_off, dt, pf1, fn1, thr, *d), 1,
                                        -1 if on1 else 1))
                     on1 = fn1 > thr
@@ -448,7 +384,7 @@ def _advance_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, st
     return len(t), None
 
 
-def _sampled_detail(t: np.ndarray, grf: np.ndarray, ground: Ground, switches, detail: GrfDetail,
+def _sampled_detail(t: np.ndarray, grf: np.ndarray, ground: Terrain, switches, detail: GrfDetail,
                     events: list) -> None:
     """Force extremes and contact events of a continuous engine, from its samples and its
     contact switches ``(t s, foot, "on" | "off" | "peak", (F_x, F_z) N)``: the force just after

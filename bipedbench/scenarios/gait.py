@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bipedbench.config import num, positive, within
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Terrain
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
 
 
@@ -42,7 +42,7 @@ class JointProgram:
     ankle1 (m), their rates (m/s) and accelerations (m/s²).
     """
 
-    def __init__(self, gait: Gait, spec: BipedSpec, ground: Ground):
+    def __init__(self, gait: Gait, spec: BipedSpec, ground: Terrain):
         self.gait = gait
         self.omega = 2 * math.pi * gait.ratio / (2 * gait.T_step)
         self.knee_omega = math.pi / gait.T_step
@@ -89,7 +89,7 @@ class JointProgram:
 
 
 def initial_state(
-    spec: BipedSpec, gait: Gait, ground: Ground, contact: ContactParams
+    spec: BipedSpec, gait: Gait, ground: Terrain, contact: ContactParams
 ) -> tuple[np.ndarray, np.ndarray]:
     """The mid-stance state at t = 0, (q, qd) each of length NQ.
 

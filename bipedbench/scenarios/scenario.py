@@ -1,7 +1,8 @@
 """Scenarios: a biped, a ground, a contact law, a gait and run settings, loaded from TOML.
 
 A scenario file has top-level ``name``, ``description``, ``duration`` (s) and ``dt`` (s) and
-the tables ``[body]`` (:class:`~bipedbench.spec.BipedSpec`), ``[ground]``, ``[contact]``,
+the tables ``[body]`` (:class:`~bipedbench.spec.BipedSpec`), ``[ground]`` (a terrain of
+:mod:`bipedbench.terrain`: ``slope = α`` for a line, or a registered ``kind``), ``[contact]``,
 ``[gait]`` and ``[control]`` (:class:`~bipedbench.scenarios.control.Control`: open loop, or
 step-to-step feedback); every table is optional and defaults to the paper's values. Built-in scenarios
 live in ``bipedbench/scenarios/data/NAME.toml``.
@@ -30,7 +31,7 @@ from bipedbench.config import (
 from bipedbench.errors import NO_VALUE, SpecError
 from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Ground, Terrain
 from bipedbench.state import NQ
 
 
@@ -57,7 +58,7 @@ class Scenario:
     duration: float = num(10.0, positive(3600.0, "s"), "s, simulated time")
     dt: float = num(1e-4, within(1e-7, 1e-2, "s"), "s, engine time step")
     body: BipedSpec = field(default_factory=BipedSpec)
-    ground: Ground = field(default_factory=Ground)
+    ground: Terrain = field(default_factory=Ground)  #: any registered terrain (``kind``)
     contact: ContactParams = field(default_factory=ContactParams)
     gait: Gait = field(default_factory=Gait)
     initial: Initial = field(default_factory=Initial)
@@ -172,7 +173,7 @@ def _content_mismatch(scen: Scenario, builtin: str, data: dict[str, Any]) -> str
     base = load_scenario(builtin)
     want = {f.name: getattr(base, f.name) for f in fields(Scenario) if f.name not in _NOT_CONTENT}
     want["contact"] = build(ContactParams, data.get("contact", {}))
-    want["ground"] = build(Ground, data.get("ground", {"slope": base.ground.slope}))
+    want["ground"] = build(*Ground.table_class("ground", data.get("ground", {"slope": base.ground.slope})))
     for key, tuned in want.items():
         have = getattr(scen, key)
         if have != tuned:
@@ -182,7 +183,7 @@ def _content_mismatch(scen: Scenario, builtin: str, data: dict[str, Any]) -> str
 
 def _first_difference(have: Any, tuned: Any) -> str:
     """The first field of two dataclasses that differs, as ``.name = have, tuned for x``."""
-    if is_dataclass(have):
+    if is_dataclass(have) and type(have) is type(tuned):
         for f in fields(have):
             if getattr(have, f.name) != getattr(tuned, f.name):
                 return f".{f.name} = {getattr(have, f.name)!r}, tuned for {getattr(tuned, f.name)!r}"

@@ -152,6 +152,8 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
     """A stored gait file applied to ``scenario`` (default: the file's scenario by name).
 
     Returns (scenario with [gait], [contact], [ground] and [control] applied, the [orbit] table).
+    The file's [ground] is a line; a scenario on another terrain keeps its own ground (the
+    orbit start then stands on the terrain's piece under the origin).
     Start a run on the orbit with ``initial=(np.array(orbit["q0"]), np.array(orbit["qd0"]))``.
     """
     from bipedbench.config import build
@@ -168,7 +170,8 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
         scen = replace(scenario, gait=build(Gait, data["gait"], "gait"),
                        contact=build(ContactParams, contact, "contact"),
                        ground=build(Ground, data.get("ground", {"slope": scenario.ground.slope}),
-                                    "ground"),
+                                    "ground") if isinstance(scenario.ground, Ground)
+                       else scenario.ground,
                        control=build(Control, data.get("control", {}), "control"))
     except SpecError as err:
         raise err.with_source(str(path)) from None

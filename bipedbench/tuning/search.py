@@ -17,8 +17,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from bipedbench.contact import normal_terms
+from bipedbench.errors import Unsupported
 from bipedbench.scenarios.gait import Gait
-from bipedbench.spec import BipedSpec, ContactParams, Ground
+from bipedbench.spec import BipedSpec, ContactParams, Terrain
 
 
 class BatchWalker:
@@ -28,8 +29,11 @@ class BatchWalker:
     :class:`~bipedbench.scenarios.gait.JointProgram` analytically.
     """
 
-    def __init__(self, spec: BipedSpec, ground: Ground, contact: ContactParams,
+    def __init__(self, spec: BipedSpec, ground: Terrain, contact: ContactParams,
                  gaits: Sequence[Gait]):
+        if not ground.straight:
+            raise Unsupported(f"the batched walker of tuning needs a straight ground, not "
+                              f"{ground.describe()} (a periodic gait repeats on a line)")
         self.spec, self.ground, self.contact = spec, ground, contact
         (_, self.mt, self.dt0, self.It), (_, self.ms, self.ds0, self.Is), (_, self.mf, self.s0, _) = (
             spec.segments()

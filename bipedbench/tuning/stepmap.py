@@ -45,7 +45,7 @@ from bipedbench.scenarios.control import Control, SteppedProgram, section_state,
 from bipedbench.scenarios.driver import FALL_HIP_HEIGHT, FALL_LEG_ANGLE, fall_reason
 from bipedbench.scenarios.gait import Gait, JointProgram
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import Ground
+from bipedbench.spec import Terrain
 from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
 
 NAN = float("nan")
@@ -57,7 +57,7 @@ NS = len(SECTION_NAMES)
 REFERENCE_SAMPLES = 64
 
 
-def fallen(q: np.ndarray, ground: Ground) -> bool:
+def fallen(q: np.ndarray, ground: Terrain) -> bool:
     """The driver's fall test (:func:`~bipedbench.scenarios.driver.fall_reason`)."""
     return fall_reason(q, ground) is not None
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from bipedbench.reports.metrics import analyze
-from bipedbench.scenarios.driver import Recording
+from bipedbench.scenarios.recording import Recording
 from bipedbench.state import ANKLE0, KNEE0, PHI0, X, Z
 from bipedbench.validation.compass_map import IMPACT_END
 

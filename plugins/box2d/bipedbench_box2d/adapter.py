@@ -1,74 +1,24 @@
 """Box2D (pybox2d 2.3.10) adapter: a third-party bipedbench engine registered by entry point only.
 
-Box2D is 2D: its x, y are our x, z (y up); units are SI (m, kg, s, rad) as Box2D assumes
-(it is tuned for moving objects of 0.1–10 m); gravity is a world vector, (0, −g) from the spec.
+Box2D is 2D: its x, y are our x, z (y up); SI units; gravity (0, −g). Bodies from
+:meth:`BipedSpec.segments` with their mass set directly (``massData``): a ``fixedRotation``
+point-mass torso, per leg a thigh, a shank and a foot turned by φ (the foot's moment
+:data:`FOOT_INERTIA` taken off the shank's, so the leg's inertia is exact). A passive revolute
+hip; prismatic knee and ankle along the leg axis, each driven by its motor at
+(target − slide)/dt (cap :data:`MAX_MOTOR_FORCE`); ``joint_forces()`` is the motor impulse / dt.
 
-Bodies, built from :meth:`BipedSpec.segments` in code, each with its COM at its origin and its
-mass set directly (``massData``, no fixture densities):
+Box2D computes in float32, so each step the adapter (1) writes its float64 bodies into Box2D
+relative to the torso (a co-moving Galilean frame), (2) lets Box2D solve the step and applies
+the joint and contact impulses it reports to the float64 bodies (semi-implicit Euler, as Box2D
+integrates), (3) rebuilds every body on its joints from the state q. Box2D's own position pass
+runs only to push a native foot out of the ground beyond ``b2_linearSlop``.
 
-* the torso: a point mass at the hip, ``fixedRotation`` (Box2D gives a body of zero moment an
-  infinite one, so it never rotates);
-* per leg a thigh, a shank and a foot, each turned by the leg angle φ (the local −y axis is
-  the leg axis, so a body's Box2D angle is φ). The prismatic ankle locks the foot's rotation
-  to the shank's, so the foot gets the small moment :data:`FOOT_INERTIA` and the shank
-  ``half_bar_inertia − FOOT_INERTIA``: the three rotate as one, so the leg's inertia is exact.
-
-Joints: a passive ``b2RevoluteJoint`` hip (torso point); a ``b2PrismaticJoint`` knee (thigh →
-shank, anchors at the shank's COM) and ankle (shank → foot, anchors at the foot point), both
-along the leg axis (outward positive), each driven by its motor: ``motorSpeed`` =
-(target − slide)/dt every step with a :data:`MAX_MOTOR_FORCE` cap, so with Box2D's
-semi-implicit Euler (velocity first, then position with the new velocity) the slide ends the
-step on its target. ``joint_forces()`` is each motor's impulse / dt.
-
-Solver settings (:data:`VELOCITY_ITERATIONS`, warm starting on): Box2D solves the joints,
-motors and contacts by sequential impulses (Gauss–Seidel, warm-started from the last step's
-impulses). Sleeping is off (``doSleep=False``): a slow walker would otherwise freeze.
-``b2_maxTranslation`` (2 m per step) and ``b2_maxRotation`` (π/2 per step) clamp speeds of
-2e4 m/s and 1.6e4 rad/s at dt = 1e-4: they never bite. Continuous collision (TOI) is off.
-
-Precision: Box2D's impulses, the adapter's float64 state. Box2D stores and computes in float32
-(``b2Vec2`` of ``float``). Stepped as it is, a free fall from 2 m ends 5.7e-5 m off the exact
-parabola after 0.5 s (after Richardson extrapolation: the float32 sums v += g·dt and x += v·dt
-are biased within each binade), no state round-trips, and the step map is noise at the 1e-5
-level (a 1e-9 m/s change of the start moves the next section by 1e-5), so no orbit converges.
-So each step
-
-1. writes every body from the adapter's float64 state into Box2D relative to the torso
-   (positions minus the torso's, velocities minus its velocity: a Galilean frame, the same
-   physics, and float32 rounds only small relative numbers);
-2. lets Box2D solve the step (``Step``), then reads the impulse each joint applied
-   (``GetReactionForce(1)``, ``GetReactionTorque(1)``; native: each contact point's normal and
-   tangent impulse), and applies them, gravity and the foot forces to the float64 bodies,
-   exactly as Box2D's own update does (v += dt·(g + F/m) + impulses/m, ω += angular impulse/I,
-   then x += dt·v: semi-implicit Euler);
-3. puts the bodies back on their joints: the state q is read from the bodies (the thigh's
-   angle, the slides projected on the leg axis) and every body's position rebuilt from q
-   (velocities, consistent with the step's start configuration, stay as Box2D solved them).
-
-Step 3 does what Box2D's non-linear Gauss–Seidel position pass would, without its float32:
-run, that pass also "corrects" the rounding of the bodies it is given (6e-6 m of torso drop
-over the same free fall, and the 1e-5 noise). It runs only to push a native foot out of the
-ground beyond ``b2_linearSlop`` (:data:`POSITION_ITERATIONS`). What remains is the float32 of
-Box2D's impulses themselves (relative 1e-7): the step map is smooth down to changes of ~1e-7.
-Box2D's warm-start impulses and contact manifolds persist in the world between steps.
-
-Contact:
-
-* ``shared``: no fixtures at all; the harness's foot force is ``ApplyForceToCenter`` on the
-  foot body (its COM is the foot point), held over the step (Box2D clears forces after every
-  ``Step``). The force comes from the state at the step's start (``foot_state_lag`` 0).
-* ``native``: a circle of ``foot_radius`` on each foot (one negative group index, so the feet
-  never touch each other) against a box on a kinematic ground body, tilted by the slope,
-  whose surface (its top face plus Box2D's polygon skin ``b2_polygonRadius``) is the ground
-  line shifted by −foot_radius: the circle's penetration is the foot point's δ. The ground
-  body moves with the frame (velocity −V) and is re-placed under the hip every step, so its
-  vertices stay near the walker in float32. Box2D's contact is rigid: see
-  :data:`Box2dEngine.native_mapping`. GRF: each foot's manifold impulses / dt, applied at
-  Box2D's contact point (between the circle's surface and the face).
-* ``off``: no fixtures, no forces.
-
-``fixed_hip``: the torso is a static body where :meth:`set_state` put it (its velocity must
-be zero).
+Contact: ``shared``, no fixtures, the harness's force applied at the foot body's COM (the foot
+point) over the step; ``native``, a circle of ``foot_radius`` per foot against a kinematic box
+whose surface is the ground line shifted by −foot_radius, moved with the frame and re-placed
+under the hip every step (rigid contact: :data:`~bipedbench_box2d.mapping.NATIVE_MAPPING`);
+``off``, none. ``fixed_hip``: the torso is static where :meth:`set_state` put it. The
+measurements behind these choices are in docs/box2d.md.
 """
 
 from __future__ import annotations
@@ -82,6 +32,8 @@ import Box2D
 import numpy as np
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.state import NQ, X, Z
+
+from bipedbench_box2d.mapping import NATIVE_MAPPING
 
 #: Gauss–Seidel velocity iterations per step (sequential impulses, warm-started): the joint
 #: tree converges far below what matters (the slides track to ~2e-7 m)
@@ -142,39 +94,7 @@ class Box2dEngine:
         Capability.NATIVE_2D,
         Capability.DETERMINISTIC,
     })
-    native_mapping: ClassVar[tuple[NativeMapping, ...]] = (
-        NativeMapping(
-            "k", False,
-            "rigid contact (sequential impulses, non-penetration of the normal velocity): no "
-            "stiffness; penetration beyond b2_linearSlop = 5 mm (a compile-time constant) is "
-            "pushed out by the position pass at b2_baumgarte = 0.2 per step, smaller penetration "
-            "stays; the circle touches the ground when the foot point reaches the ground line",
-        ),
-        NativeMapping(
-            "c", False,
-            "rigid contact: no damping; a touchdown stops the foot's normal velocity in one "
-            "step (one inelastic impulse)",
-        ),
-        NativeMapping(
-            "mu", True,
-            "b2Fixture.friction = mu on the foot circles and on the ground box (Box2D mixes "
-            "them as sqrt(mu·mu) = mu); exact Coulomb cone solved per contact point",
-        ),
-        NativeMapping(
-            "v_eps", False,
-            "exact Coulomb friction in the impulse solver: no tanh regularization, the stance "
-            "foot sticks instead of creeping",
-        ),
-        NativeMapping(
-            "restitution", True,
-            "b2Fixture.restitution = 0 on feet and ground (Box2D mixes by max → 0)",
-        ),
-        NativeMapping(
-            "law", False,
-            "rigid contact: no normal law (Kelvin–Voigt or Hunt–Crossley); the closest is "
-            "restitution 0",
-        ),
-    )
+    native_mapping: ClassVar[tuple[NativeMapping, ...]] = NATIVE_MAPPING
 
     def __init__(self, setup: SimSetup) -> None:
         if setup.mode not in ("shared", "native", "off"):

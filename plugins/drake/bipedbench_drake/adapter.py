@@ -66,13 +66,14 @@ from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.state import NQ, X, Z
 from pydrake.geometry import (
     AddContactMaterial,
+    Box,
     CollisionFilterDeclaration,
     GeometrySet,
     HalfSpace,
     ProximityProperties,
     Sphere,
 )
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.math import SpatialForce
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -106,6 +107,9 @@ KD = 1e10
 JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
 SLIDES = ("knee0", "knee1", "ankle0", "ankle1")
 
+
+#: m, half thickness of a terrain piece's ground box (native contact on a profile)
+GROUND_SLAB_HALF_THICKNESS = 0.5
 
 class _DropHalfSpaceWarning(logging.Filter):
     """Drops Drake's notice that a rigid half-space takes no part in deformable contact."""
@@ -146,6 +150,7 @@ class DrakeEngine:
         Capability.FIXED_HIP,
         Capability.JOINT_FORCES,
         Capability.DETERMINISTIC,
+        Capability.NATIVE_TERRAIN,
     })
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = (
         NativeMapping(
@@ -308,11 +313,19 @@ class DrakeEngine:
             spheres.append(plant.RegisterCollisionGeometry(
                 foot, RigidTransform(), Sphere(spec.foot_radius), f"{foot.name()}_sphere",
                 self._material()))
-        nx, nz = ground.normal
-        props = self._material()
         r = spec.foot_radius
-        pose = HalfSpace.MakePose(np.array([nx, 0.0, nz]), np.array([-r * nx, 0.0, -r * nz]))
-        plant.RegisterCollisionGeometry(plant.world_body(), pose, HalfSpace(), "ground", props)
+        if ground.straight:
+            nx, nz = ground.normal
+            pose = HalfSpace.MakePose(np.array([nx, 0.0, nz]), np.array([-r * nx, 0.0, -r * nz]))
+            plant.RegisterCollisionGeometry(plant.world_body(), pose, HalfSpace(), "ground",
+                                            self._material())
+            return spheres
+        for k, b in enumerate(ground.slabs(r, GROUND_SLAB_HALF_THICKNESS)):
+            # R_y(−angle) turns x onto the piece's tangent (cos, 0, sin)
+            pose = RigidTransform(RotationMatrix.MakeYRotation(-b.angle), [b.cx, 0.0, b.cz])
+            plant.RegisterCollisionGeometry(
+                plant.world_body(), pose, Box(2 * b.half_length, 2.0, 2 * b.half_thickness),
+                f"ground{k}", self._material())
         return spheres
 
     @classmethod
