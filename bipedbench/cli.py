@@ -210,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gait", type=at.gait_file("--gait"), default=None, metavar="FILE",
                    help="step-length: the level gait TOML whose clock is scaled (default: the "
                         "reference's stored level gait)")
+    p.add_argument("--batch", action="store_true",
+                   help="run all points as one batched rollout in one worker, for an engine that "
+                        "offers it (mjx); otherwise a note and one worker per point (the default)")
     _workers_arg(p)
     p.add_argument("--out", type=at.out_dir(), default="reports", help="report folder (default: %(default)s)")
     p.set_defaults(func=cmd_sweep)

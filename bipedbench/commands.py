@@ -259,7 +259,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.gait is not None and args.name != "step-length":
         raise SpecError("--gait", args.gait, "applies to the step-length sweep only")
     result = run_sweep(args.name, args.engine, args.points, args.workers, Path(args.out),
-                       gait=args.gait)
+                       gait=args.gait, batch=args.batch)
     for row in result["rows"]:
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                         for k, v in row.items()))

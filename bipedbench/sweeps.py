@@ -14,12 +14,17 @@
   movement), beside the tuned values: the reference's slope orbit continued in α by
   pseudo-arclength with A solved at a constant step length (:mod:`bipedbench.tuning.family`,
   with its largest |Floquet multiplier|) and every engine's stored orbits.
+
+Each point runs in its own worker process; with ``batch`` (``bipedbench sweep --batch``) the
+step-length points run as one batched rollout of an engine offering
+:class:`~bipedbench.batching.BatchScenarios` (mjx), in one worker, and give the same rows.
 """
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -27,15 +32,20 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from bipedbench.parallel import run_tasks
-from bipedbench.scenarios.driver import CONTACT_THRESHOLD_BW, run
-from bipedbench.scenarios.scenario import Initial, load_scenario, with_tuned_gait
+from bipedbench.batching import batch_unavailable
+from bipedbench.engines.registry import get_engine
+from bipedbench.errors import Unsupported
+from bipedbench.parallel import Outcome, run_tasks
+from bipedbench.scenarios.driver import CONTACT_THRESHOLD_BW, Recording, run
+from bipedbench.scenarios.scenario import Initial, Scenario, load_scenario, with_tuned_gait
 from bipedbench.spec import BipedSpec
 from bipedbench.state import PHI1
 
 SCUFF_RATIO = 0.25
 FLIP_RATIO = -0.05
 SWEEPS = ("step-length", "slope")
+STEP_LENGTH_RECORD_DT = 1e-4  #: s, the step-length runs' sampling
+POINT_TIMEOUT = 900.0  #: s, per point
 
 
 def classify_touchdown(rate_ratio: float | None) -> str:
@@ -49,20 +59,25 @@ def classify_touchdown(rate_ratio: float | None) -> str:
     return "normal"
 
 
-def _step_length_point(engine: str, scale: float, gait_file: str = "auto") -> dict[str, Any]:
-    """One step of a level gait with its clock period scaled by ``scale``: the reference's
-    stored level gait, or ``gait_file`` (a gait TOML, its contact law included)."""
+def _step_length_scenario(scale: float, gait_file: str = "auto") -> Scenario:
+    """One step (1.5·T_step s from mid-stance) of a level gait with its clock scaled by
+    ``scale``: the reference's stored level gait, or ``gait_file`` (a gait TOML, its contact
+    law included)."""
     base = with_tuned_gait(load_scenario("level"), "reference", "shared", gait_file)
     g = base.gait
     gait = replace(g, T_step=g.T_step * scale, v0=g.v0 * scale, v_sw=g.v_sw * scale)
-    scen = replace(base, name=f"x{scale:.3f}", gait=gait, duration=1.5 * gait.T_step,
+    return replace(base, name=f"x{scale:.3f}", gait=gait, duration=1.5 * gait.T_step,
                    initial=Initial(),
                    gait_source=f"{base.gait_source}, T_step, v0, v_sw x{scale:.3f}")
-    rec = run(engine, scen, "shared", stop_on_fall=False, record_dt=1e-4)
+
+
+def _step_length_row(engine: str, scale: float, scen: Scenario, rec: Recording) -> dict[str, Any]:
+    """The swing foot's first touchdown in ``rec`` (a run of :func:`_step_length_scenario`):
+    step length θ (rad), phase (of T_step) and φ̇_swing ratio, classified."""
     nx, nz = scen.ground.normal
     fn = rec.grf[:, 1, 0] * nx + rec.grf[:, 1, 1] * nz
     on = np.flatnonzero(fn > CONTACT_THRESHOLD_BW * scen.body.body_weight)
-    row: dict[str, Any] = {"engine": engine, "T_step": gait.T_step, "T_scale": scale}
+    row: dict[str, Any] = {"engine": engine, "T_step": scen.gait.T_step, "T_scale": scale}
     rate = rec.qd[:, PHI1]
     ratio = None
     if len(on):
@@ -70,11 +85,32 @@ def _step_length_point(engine: str, scale: float, gait_file: str = "auto") -> di
         peak = float(np.max(rate[: i + 1]))
         ratio = float(rate[i] / peak) if peak > 0 else None
         row.update(theta=float(abs(rec.q[i, PHI1] - rec.q[i, PHI1 - 1]) / 2),
-                   touchdown_phase=float(rec.t[i] / gait.T_step), rate_ratio=ratio)
+                   touchdown_phase=float(rec.t[i] / scen.gait.T_step), rate_ratio=ratio)
     else:
         row.update(theta=None, touchdown_phase=None, rate_ratio=None)
     row["pattern"] = row["label"] = classify_touchdown(ratio)
     return row
+
+
+def _step_length_point(engine: str, scale: float, gait_file: str = "auto") -> dict[str, Any]:
+    """The row of one step-length point, run on its own."""
+    scen = _step_length_scenario(scale, gait_file)
+    rec = run(engine, scen, "shared", stop_on_fall=False, record_dt=STEP_LENGTH_RECORD_DT)
+    return _step_length_row(engine, scale, scen, rec)
+
+
+def _step_length_batch(engine: str, scales: list[float],
+                       gait_file: str = "auto") -> list[dict[str, Any]] | str:
+    """The rows of all step-length points as one batched rollout of ``engine``
+    (:class:`~bipedbench.batching.BatchScenarios`), or why the engine refused them."""
+    scens = [_step_length_scenario(x, gait_file) for x in scales]
+    try:
+        recs = get_engine(engine).run_batch_scenarios(
+            scens, "shared", [s.duration for s in scens], None,
+            record_dt=STEP_LENGTH_RECORD_DT, stop_on_fall=False)
+    except Unsupported as err:
+        return str(err)
+    return [_step_length_row(engine, x, s, r) for x, s, r in zip(scales, scens, recs, strict=True)]
 
 
 def _slope_point(engine: str, alpha: float, theta: float = 0.27) -> dict[str, Any]:
@@ -142,12 +178,38 @@ def _check_sweep_args(points: int, workers: int | None, out: Path | None) -> Non
         check_out_dir(out, "out")
 
 
+def _batch_refused(name: str, engine: str) -> str | None:
+    """Why ``sweep NAME --batch`` runs per point after all, or None when it batches."""
+    if name == "slope":
+        return ("its points are the basic motion's nominal gaits, computed without an engine: "
+                "nothing to batch")
+    return batch_unavailable(engine)
+
+
+def _batched(name: str, tasks: list[tuple]) -> list[Outcome] | None:
+    """All step-length ``tasks`` as one batched rollout in one worker process (JAX's threads
+    stay out of this one, which forks), as per-point outcomes; None (after a printed note)
+    when the engine refused the members."""
+    engine, gait_file = tasks[0][0], tasks[0][2]
+    print(f"sweep {name}: {len(tasks)} points as one batched rollout", flush=True)
+    [(_, status, value)] = list(run_tasks(_step_length_batch,
+                                          [(engine, [t[1] for t in tasks], gait_file)], 1,
+                                          POINT_TIMEOUT * len(tasks)))
+    if status == "ok" and isinstance(value, str):
+        print(f"sweep {name} --batch: {value}: running per point", flush=True)
+        return None
+    return [(i, status, value[i] if status == "ok" else value) for i in range(len(tasks))]
+
+
 def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: int | None = None,
-              out: Path | None = None, gait: str | None = None) -> dict[str, Any]:
+              out: Path | None = None, gait: str | None = None,
+              batch: bool = False) -> dict[str, Any]:
     """Run one sweep; returns (and writes to ``out/sweeps/NAME.json``) its plot-ready table.
 
     ``gait``: the step-length sweep's base gait, a gait TOML (default: the reference's stored
-    level gait)."""
+    level gait). ``batch``: all points as one batched rollout when the engine offers
+    :class:`~bipedbench.batching.BatchScenarios` (same rows; a printed note says when it
+    cannot, and the points run one per worker)."""
     _check_sweep_args(points, workers, out)
     if name == "step-length":
         xs = np.linspace(0.8, 1.3, points)
@@ -161,10 +223,18 @@ def run_sweep(name: str, engine: str = "reference", points: int = 9, workers: in
         from bipedbench.errors import SpecError
 
         raise SpecError("sweep", name, f"must be one of {', '.join(SWEEPS)}")
+    outcomes: Iterable[Outcome] | None = None
+    if batch:
+        refused = _batch_refused(name, engine)
+        if refused is not None:
+            print(f"sweep {name} --batch: {refused}: running per point", flush=True)
+        else:
+            outcomes = _batched(name, tasks)
+    if outcomes is None:
+        outcomes = tqdm(run_tasks(fn, tasks, workers, timeout=POINT_TIMEOUT), total=len(tasks),
+                        desc=f"sweep {name}", unit="point", leave=False)
     rows: list[dict[str, Any]] = [{} for _ in tasks]
-    outcomes = run_tasks(fn, tasks, workers, timeout=900.0)
-    for index, status, value in tqdm(outcomes, total=len(tasks), desc=f"sweep {name}", unit="point",
-                                     leave=False):
+    for index, status, value in outcomes:
         rows[index] = value if status == "ok" else {
             "engine": engine, x_name: tasks[index][1], "label": f"{status}: {value}"}
     if name == "slope":

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from bipedbench.engines.base import NativeMapping, SimSetup
 from bipedbench.engines.mujoco import MujocoEngine
-from bipedbench.scenarios.driver import Recording
+from bipedbench.scenarios.driver import RECORD_DT, Recording
 from bipedbench.scenarios.scenario import Scenario
 from bipedbench.spec import ContactParams, Ground
 from bipedbench.state import NQ, PRESCRIBED, X, Z, feet_flat
@@ -133,6 +133,19 @@ class MjxEngine:
         from bipedbench_mjx.batch import run_batch
 
         return run_batch(scenario, contact, duration, initials)
+
+    @classmethod
+    def run_batch_scenarios(
+        cls, scenarios: list[Scenario], contact: str, durations: list[float],
+        initials: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
+        record_dt: float = RECORD_DT, stop_on_fall: bool = True,
+    ) -> list[Recording]:
+        """Many scenarios as one vmap-ed rollout (:class:`bipedbench.batching.BatchScenarios`,
+        :func:`bipedbench_mjx.batch.run_batch_scenarios`)."""
+        from bipedbench_mjx.batch import run_batch_scenarios
+
+        return run_batch_scenarios(scenarios, contact, durations, initials, record_dt,
+                                   stop_on_fall)
 
     # --- state -------------------------------------------------------------------------
     def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:

@@ -1,9 +1,12 @@
-"""Batched rollouts: many starts of one scenario on one MJX model as one ``jax.vmap``-ed scan.
+"""Batched rollouts: many runs on one MJX model structure as one ``jax.vmap``-ed scan.
 
-:func:`run_batch` does for N starts what N calls of :func:`bipedbench.scenarios.driver.run`
-do, and returns N :class:`~bipedbench.scenarios.driver.Recording` of the same form (samples,
-GRF, slide forces, per-window force extremes, located contact events, status and reason,
-feedback log), so :func:`bipedbench.robustness.classify` and every report read them unchanged.
+:func:`run_batch` does for N starts of one scenario what N calls of
+:func:`bipedbench.scenarios.driver.run` do, and :func:`run_batch_scenarios` the same for N
+scenarios (members differing in gait, control, duration, start, slope, contact parameters:
+:mod:`bipedbench_mjx.members`). Both return N :class:`~bipedbench.scenarios.driver.Recording`
+of the driver's form (samples, GRF, slide forces, per-window force extremes, located contact
+events, status and reason, feedback log), so :func:`bipedbench.robustness.classify` and every
+report read them unchanged.
 
 How it differs from the per-run driver:
 
@@ -12,8 +15,9 @@ How it differs from the per-run driver:
   rounding may differ in the last bits);
 * the engine steps run in chunks of at most :data:`CHUNK` steps, each one jitted call: a
   ``vmap`` over the runs of a ``lax.scan`` over the sample windows of a ``lax.scan`` over the
-  engine steps; a chunk ends at each section (T_step), where the host calls each run's
-  step-to-step feedback (``at_section``) and evaluates its joint program;
+  engine steps; a chunk ends at each member's section (T_step) and end, where the host calls
+  the run's step-to-step feedback (``at_section``) and evaluates the joint programs; the model
+  numbers, law terms and engine step that differ between members are vmapped over;
 * the fall test runs on the host on each chunk's samples; a run that fell is still stepped
   (its results are cut at the fallen sample, as the driver's are) until every run has ended;
 * ``wall_s`` of each recording is the batch's wall time divided by N.
@@ -31,8 +35,6 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 from bipedbench.engines.base import SimSetup
-from bipedbench.errors import Unsupported
-from bipedbench.scenarios.control import SteppedProgram, StepToStep, section_dt
 from bipedbench.scenarios.driver import (
     CONTACT_THRESHOLD_BW,
     FALL_HIP_HEIGHT,
@@ -42,14 +44,15 @@ from bipedbench.scenarios.driver import (
     Recording,
     fall_reason,
 )
-from bipedbench.scenarios.gait import JointProgram
 from bipedbench.scenarios.scenario import Scenario
+from bipedbench.spec import Ground
 from bipedbench.state import NQ, PHI0, PHI1, X, Z
 
 from bipedbench_mjx.adapter import MjxEngine, compiled, model_key
 from bipedbench_mjx.jaxsetup import jax
-from bipedbench_mjx.law import check_supported, feet, make_law
-from bipedbench_mjx.step import make_step
+from bipedbench_mjx.law import feet, shared_law
+from bipedbench_mjx.members import Members, Start, members
+from bipedbench_mjx.step import make_model_step
 
 CHUNK = 2000  #: engine steps per jitted call at most
 
@@ -58,50 +61,60 @@ CHUNK = 2000  #: engine steps per jitted call at most
 class ChunkKey:
     """What a compiled chunk function depends on."""
 
-    setup: SimSetup
+    setup: SimSetup  #: the first member's model key (the model's structure)
     every: int  #: engine steps per recorded sample
+    batched: tuple[bool, ...]  #: per leaf of the device model, whether it varies by member
 
 
 def _carry0(y0: np.ndarray) -> dict[str, jax.Array]:
     """The per-run state carried between chunks: engine state, each foot's previous normal force
-    (N) and penetration (m), contact flag (−1 before the first step)."""
+    (N) and penetration (m), contact flag (−1 before the first step). Committed to the default
+    device, as the chunk's output carry is: an uncommitted first carry compiles the chunk twice."""
     n = len(y0)
-    return {"y": jnp.asarray(y0), "pf": jnp.zeros((n, 2)), "pd": jnp.zeros((n, 2)),
-            "on": jnp.full((n, 2), -1, jnp.int32)}
+    carry = {"y": y0, "pf": np.zeros((n, 2)), "pd": np.zeros((n, 2)),
+             "on": np.full((n, 2), -1, np.int32)}
+    return jax.device_put(carry, jax.devices()[0])
 
 
 @functools.lru_cache(maxsize=8)
 def chunk_fn(key: ChunkKey):
-    """The jitted ``chunk(carry, n0, m, targets) -> (carry, out)`` of ``key``: steps n0 … n0+m−1
-    (m ≤ CHUNK) of every run, ``targets`` (N, CHUNK, 4) the slide positions at the end of each
-    step. A scan over the sample windows the chunk may touch (window w holds
+    """The jitted ``chunk(varied, terms, dt, stop, carry, n0, m, targets) -> (carry, out)`` of
+    ``key``: steps n0 … n0+m−1 (m ≤ CHUNK) of every run that are before its ``stop`` (N,),
+    ``targets`` (N, CHUNK, 4) the slide positions at the end of each step; per run the device
+    model's ``key.batched`` leaves ``varied`` (each (N, ...); the other leaves are the model of
+    ``key.setup``, constants of the compiled function as in the per-run step), law ``terms``
+    (N, 7) and engine step ``dt`` (N,) s. A scan over the sample windows the chunk may touch (window w holds
     steps (n0 // every + w)·every …, those outside the chunk masked), each a scan over its
     ``every`` steps. ``out`` per run and window: the sample (its first step's state and force,
     when that step is in the chunk), the force extremes over its steps in the chunk, and per
     step and foot a contact-event candidate (time s, +1/−1, whether the force crossed)."""
     setup, every = key.setup, key.every
-    model, _ = compiled(model_key(setup))
-    step = make_step(model, setup.mode == "native", False)
+    model, _ = compiled(setup)
+    step = make_model_step(model, setup.mode == "native", False)
     shared = setup.mode == "shared"
-    law = make_law(setup.contact, setup.ground) if shared else None
     nq, adr = model.mj.nq, jnp.asarray(model.qadr)
-    nx, nz = setup.ground.normal
-    dt, s0 = setup.dt, setup.spec.foot_offset
+    s0 = setup.spec.foot_offset
     thr = CONTACT_THRESHOLD_BW * setup.spec.body_weight
-    t_off = 0.0 if shared else 0.5 * dt
+    leaves, treedef = jax.tree_util.tree_flatten(model.mx)
 
-    def one_run(c, n0, m, targets):
+    def one_run(varied, terms, dt, stop, c, n0, m, targets):
+        it = iter(varied)
+        mx = jax.tree_util.tree_unflatten(
+            treedef, [next(it) if b else leaf for leaf, b in zip(leaves, key.batched, strict=True)])
+        nx, nz = terms[5], terms[6]
+        t_off = 0.0 if shared else 0.5 * dt
+
         def engine_step(c, n):
-            active = (n >= n0) & (n < n0 + m)
+            active = (n >= n0) & (n < n0 + m) & (n < stop)
             y = c["y"]
             q, qd = y[adr], y[nq + adr]
             target = targets[jnp.clip(n - n0, 0, CHUNK - 1)]
             u = jnp.zeros(10).at[:4].set(target)
             if shared:
                 pos, vel = feet(q, qd, s0)
-                f, fn, pen = law(pos, vel)
+                f, fn, pen = shared_law(terms, pos, vel)
                 u = u.at[4:8].set(f.reshape(4))
-            y1, out = step(y, u)
+            y1, out = step(mx, y, u)
             if not shared:
                 f = out[4:8].reshape(2, 2)
                 fn = f[:, 0] * nx + f[:, 1] * nz
@@ -147,21 +160,12 @@ def chunk_fn(key: ChunkKey):
 
         return jax.lax.scan(maybe, c, jnp.arange(_windows(every)))
 
-    return jax.jit(jax.vmap(one_run, in_axes=(0, None, None, 0)))
+    return jax.jit(jax.vmap(one_run, in_axes=(0, 0, 0, 0, 0, None, None, 0)))
 
 
 def _windows(every: int) -> int:
     """Sample windows a chunk of at most CHUNK steps can touch."""
     return CHUNK // every + 2
-
-
-def _programs(scen: Scenario, n: int) -> tuple[list[JointProgram], list[dict]]:
-    """Each run's joint program and ``Recording.settings`` (as :func:`driver.run` makes them)."""
-    if scen.control.closed_loop:
-        progs = [StepToStep(scen.gait, scen.body, scen.ground, scen.control) for _ in range(n)]
-        return progs, [{"control": {"kind": scen.control.kind, "inputs": p.log}} for p in progs]
-    prog = JointProgram(scen.gait, scen.body, scen.ground)
-    return [prog] * n, [{} for _ in range(n)]
 
 
 def _fallen(q: np.ndarray, ground) -> np.ndarray:
@@ -176,85 +180,120 @@ def _fallen(q: np.ndarray, ground) -> np.ndarray:
 
 
 def run_batch(
-    scenario: Scenario, contact: str, duration: float,
-    initials: list[tuple[np.ndarray, np.ndarray]], record_dt: float = RECORD_DT,
+    scenario: Scenario, contact: str, duration: float, initials: list[Start],
+    record_dt: float = RECORD_DT,
 ) -> list[Recording]:
     """``[run("mjx", scenario, contact, duration=duration, initial=i) for i in initials]`` as
     one batched rollout (see the module docstring); falls stop a run as in the driver."""
-    if contact == "shared":
-        check_supported(scenario.contact)
-    elif contact != "native":
-        raise Unsupported(f"mjx batch: contact {contact!r} (shared or native)")
+    n = len(initials)
+    return run_batch_scenarios([scenario] * n, contact, [duration] * n, list(initials), record_dt)
+
+
+def run_batch_scenarios(
+    scenarios: list[Scenario], contact: str, durations: list[float],
+    initials: list[Start | None] | None = None, record_dt: float = RECORD_DT,
+    stop_on_fall: bool = True,
+) -> list[Recording]:
+    """``[run("mjx", s, contact, duration=d, stop_on_fall=stop_on_fall, initial=i,
+    record_dt=record_dt) for s, d, i in zip(scenarios, durations, initials)]`` as one batched
+    rollout (``initials`` None: each scenario's own start). Raises
+    :class:`~bipedbench.errors.Unsupported` for members that cannot share one rollout
+    (:mod:`bipedbench_mjx.members`)."""
     wall0 = time.perf_counter()
-    spec, ground = scenario.body, scenario.ground
-    n_runs = len(initials)
-    progs, settings = _programs(scenario, n_runs)
-    every = max(1, int(round(record_dt / scenario.dt)))
-    dt = scenario.dt
-    stepped = isinstance(progs[0], SteppedProgram)
-    if stepped:
-        dt = section_dt(progs[0].period, dt, every, False)
-    setup = SimSetup(spec, ground, scenario.contact, contact, dt)  # type: ignore[arg-type]
-    model, _ = compiled(model_key(setup))
-    nq, adr = model.mj.nq, model.qadr
-    n_steps = int(round(duration / dt))
+    n_runs = len(scenarios)
+    mem = members(scenarios, contact, durations, initials or [None] * n_runs, record_dt)
+    out, events, end, why = _rollout(mem, scenarios, stop_on_fall)
+    wall = (time.perf_counter() - wall0) / max(1, n_runs)
+    return [_recording(scenarios[i], contact, mem.setups[i], mem.every, int(mem.n_steps[i]), out,
+                       events[i], i, int(end[i]), why[i], wall, mem.settings[i])
+            for i in range(n_runs)]
+
+
+def _targets(mem: Members, n0: int) -> np.ndarray:
+    """(N, CHUNK, 4) m, each member's slide targets at the end of steps n0 … n0+CHUNK−1 (one
+    evaluation per distinct program and engine step)."""
+    done: dict[tuple[int, float], np.ndarray] = {}
+    rows = []
+    for prog, setup in zip(mem.programs, mem.setups, strict=True):
+        key = (id(prog), setup.dt)
+        if key not in done:
+            done[key] = prog.arrays((np.arange(n0, n0 + CHUNK) + 1) * setup.dt)[0]
+        rows.append(done[key])
+    return np.stack(rows)
+
+
+def _rollout(mem: Members, scenarios: list[Scenario], stop_on_fall: bool):
+    """The chunk loop: (samples by name (N, n, ...), events per run, samples kept per run,
+    fall reason per run)."""
+    n_runs, every, n_steps, per = len(scenarios), mem.every, mem.n_steps, mem.per
+    nq, adr = mem.model.mj.nq, mem.model.qadr
     n_rec = -(-n_steps // every)
-    per = int(round(progs[0].period / dt)) if stepped else n_steps
-    y0 = np.zeros((n_runs, 3 * nq))
-    for i, (q0, qd0) in enumerate(initials):
-        qd0 = np.array(qd0, float)
-        qd0[X] += scenario.push
-        y0[i, adr], y0[i, nq + adr] = q0, qd0
-    out = {k: np.full((n_runs, n_rec) + s, np.nan) for k, s in
+    shape = (n_runs, int(n_rec.max()))
+    out = {k: np.full(shape + s, np.nan) for k, s in
            (("q", (NQ,)), ("qd", (NQ,)), ("jf", (4,)), ("n_max", (2,)), ("n_min", (2,)),
             ("z_max", (2,)), ("z_min", (2,)))}
-    out["grf"] = np.zeros((n_runs, n_rec, 4))
+    out["grf"] = np.zeros(shape + (4,))
     events: list[list[tuple[float, int, float, int]]] = [[] for _ in range(n_runs)]
-    end = np.full(n_runs, n_rec)  # samples kept per run (the driver's n_done)
+    end = n_rec.copy()  # samples kept per run (the driver's n_done)
     why: list[str | None] = [None] * n_runs
-    fn = chunk_fn(ChunkKey(setup, every))
-    carry = _carry0(y0)
+    fn = chunk_fn(ChunkKey(model_key(mem.setups[0]), every, mem.batched))
+    fixed = (mem.varied, jnp.asarray(mem.terms), jnp.asarray(mem.dts), jnp.asarray(n_steps))
+    shared = mem.setups[0].mode == "shared"
+    carry = _carry0(mem.y0)
     n0 = 0
-    while n0 < n_steps and (end == n_rec).any():
-        if stepped and n0 % per == 0:
+    while (live := np.flatnonzero(np.equal(why, None) & (n0 < n_steps))).size:
+        due = [i for i in live if n0 % per[i] == 0 and hasattr(mem.programs[i], "at_section")]
+        if due:
             y = np.asarray(carry["y"])
-            for i in np.flatnonzero(end == n_rec):
-                progs[i].at_section(n0 // per, y[i, adr], y[i, nq + adr])
-        n1 = min(n0 + CHUNK, n_steps, (n0 // per + 1) * per)
-        t = (np.arange(n0, n0 + CHUNK) + 1) * dt
-        if stepped:
-            targets = np.stack([p.arrays(t)[0] for p in progs])
-        else:
-            targets = np.broadcast_to(progs[0].arrays(t)[0], (n_runs, CHUNK, 4))
-        carry, b = fn(carry, n0, n1 - n0, jnp.asarray(targets))
-        b = jax.tree_util.tree_map(np.asarray, b)
-        w0, w1 = n0 // every, (n1 - 1) // every + 1
-        span, k = slice(w0, w1), w1 - w0
-        first_new = w0 if n0 % every == 0 else w0 + 1  # a window begun in the last chunk
-        new = slice(first_new - w0, k)
-        for name in ("q", "qd", "jf"):
-            out[name][:, first_new:w1] = b[name][:, new]
-        if contact == "shared":
-            out["grf"][:, first_new:w1] = b["grf"][:, new]
-        else:
-            out["grf"][:, span] += b["grf"][:, :k]
-        for name, op in (("n_max", np.fmax), ("n_min", np.fmin), ("z_max", np.fmax),
-                         ("z_min", np.fmin)):
-            out[name][:, span] = op(out[name][:, span], b[name][:, :k])
-        for i, w, j, foot in zip(*np.nonzero(b["event"][..., 2]), strict=True):
-            tc, sign, _ = b["event"][i, w, j, foot]
-            events[i].append((tc, foot, sign, (w0 + w) * every + j))
-        for i in np.flatnonzero(end == n_rec):
-            bad = np.flatnonzero(_fallen(out["q"][i, first_new:w1], ground))
-            for r in first_new + bad:
-                reason = fall_reason(out["q"][i, r], ground)
-                if reason is not None:
-                    end[i], why[i] = r + 1, reason
-                    break
+            for i in due:
+                mem.programs[i].at_section(n0 // per[i], y[i, adr], y[i, nq + adr])
+        n1 = min(n0 + CHUNK, int(min((n0 // per[i] + 1) * per[i] for i in live)),
+                 int(n_steps[live].max()))
+        carry, b = fn(*fixed, carry, n0, n1 - n0, jnp.asarray(_targets(mem, n0)))
+        first_new = _store(out, events, jax.tree_util.tree_map(np.asarray, b), n0, n1, every,
+                           shared)
+        for i in live:
+            fell = _fall(out["q"][i], first_new, min((n1 - 1) // every + 1, int(n_rec[i])),
+                         scenarios[i].ground, stop_on_fall)
+            if fell is not None:
+                end[i], why[i] = fell
         n0 = n1
-    wall = (time.perf_counter() - wall0) / max(1, n_runs)
-    return [_recording(scenario, contact, setup, every, n_steps, out, events[i], i, int(end[i]),
-                       why[i], wall, settings[i]) for i in range(n_runs)]
+    return out, events, end, why
+
+
+def _store(out: dict[str, np.ndarray], events: list[list[tuple]], b: dict[str, np.ndarray],
+           n0: int, n1: int, every: int, shared: bool) -> int:
+    """Put the chunk of steps n0 … n1−1 (its outputs ``b``) into ``out`` and ``events``;
+    returns the first sample it began."""
+    w0, w1 = n0 // every, (n1 - 1) // every + 1
+    span, k = slice(w0, w1), w1 - w0
+    first_new = w0 if n0 % every == 0 else w0 + 1  # a window begun in the last chunk
+    new = slice(first_new - w0, k)
+    for name in ("q", "qd", "jf"):
+        out[name][:, first_new:w1] = b[name][:, new]
+    if shared:
+        out["grf"][:, first_new:w1] = b["grf"][:, new]
+    else:
+        out["grf"][:, span] += b["grf"][:, :k]
+    for name, op in (("n_max", np.fmax), ("n_min", np.fmin), ("z_max", np.fmax),
+                     ("z_min", np.fmin)):
+        out[name][:, span] = op(out[name][:, span], b[name][:, :k])
+    for i, w, j, foot in zip(*np.nonzero(b["event"][..., 2]), strict=True):
+        tc, sign, _ = b["event"][i, w, j, foot]
+        events[i].append((tc, foot, sign, (w0 + w) * every + j))
+    return first_new
+
+
+def _fall(q: np.ndarray, r0: int, r1: int, ground: Ground,
+          stop_on_fall: bool) -> tuple[int, str] | None:
+    """(samples kept, reason) of the first of samples r0 … r1−1 of one run's states ``q`` at
+    which the driver stops it (a fall when ``stop_on_fall``, else only a divergence), or None."""
+    bad = _fallen(q[r0:r1], ground) if stop_on_fall else ~np.all(np.isfinite(q[r0:r1]), axis=1)
+    for r in r0 + np.flatnonzero(bad):
+        reason = fall_reason(q[r], ground)
+        if reason is not None and (stop_on_fall or reason.startswith("diverged")):
+            return int(r) + 1, reason
+    return None
 
 
 def _recording(scen: Scenario, contact: str, setup: SimSetup, every: int, n_steps: int,
@@ -289,4 +328,4 @@ def _recording(scen: Scenario, contact: str, setup: SimSetup, every: int, n_step
     )
 
 
-__all__ = ["CHUNK", "run_batch"]
+__all__ = ["CHUNK", "run_batch", "run_batch_scenarios"]

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax.numpy as jnp
+import numpy as np
 from bipedbench.contact import normal_terms
 from bipedbench.errors import Unsupported
 from bipedbench.spec import ContactParams, Ground
@@ -29,24 +30,32 @@ def check_supported(params: ContactParams) -> None:
         raise Unsupported("mjx batch: the 'ahead' touchdown rule is not ported to JAX")
 
 
-def make_law(params: ContactParams, ground: Ground) -> Law:
-    """``law(pos, vel) -> (F (2, 2) N, F_n (2,) N, δ (2,) m)`` for feet at ``pos`` (2, 2) m
-    moving at ``vel`` (2, 2) m/s, world (x, z)."""
+def law_terms(params: ContactParams, ground: Ground) -> np.ndarray:
+    """The law's numbers for :func:`shared_law`: (k N/m, c N s/m, k_d N s/m², μ, v_eps m/s,
+    n_x, n_z), n the ground's unit normal (world x, z)."""
     check_supported(params)
     k, c, kd = normal_terms(params)
-    mu, v_eps = params.mu, params.v_eps
-    nx, nz = ground.normal
+    return np.array([k, c, kd, params.mu, params.v_eps, *ground.normal], float)
 
-    def law(pos: jax.Array, vel: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        delta = -(pos[:, 0] * nx + pos[:, 1] * nz)
-        vn = vel[:, 0] * nx + vel[:, 1] * nz
-        raw = delta * (k - kd * vn) - c * vn
-        fn = jnp.where((delta > 0.0) & (raw > 0.0), raw, 0.0)
-        vt = vel[:, 0] * nz - vel[:, 1] * nx
-        ft = -mu * fn * jnp.tanh(vt / v_eps)
-        return jnp.stack([fn * nx + ft * nz, fn * nz - ft * nx], axis=1), fn, delta
 
-    return law
+def shared_law(terms: jax.Array, pos: jax.Array,
+               vel: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """``(F (2, 2) N, F_n (2,) N, δ (2,) m)`` for feet at ``pos`` (2, 2) m moving at ``vel``
+    (2, 2) m/s, world (x, z), under the law of ``terms`` (:func:`law_terms`)."""
+    k, c, kd, mu, v_eps, nx, nz = (terms[i] for i in range(7))
+    delta = -(pos[:, 0] * nx + pos[:, 1] * nz)
+    vn = vel[:, 0] * nx + vel[:, 1] * nz
+    raw = delta * (k - kd * vn) - c * vn
+    fn = jnp.where((delta > 0.0) & (raw > 0.0), raw, 0.0)
+    vt = vel[:, 0] * nz - vel[:, 1] * nx
+    ft = -mu * fn * jnp.tanh(vt / v_eps)
+    return jnp.stack([fn * nx + ft * nz, fn * nz - ft * nx], axis=1), fn, delta
+
+
+def make_law(params: ContactParams, ground: Ground) -> Law:
+    """``law(pos, vel)``: :func:`shared_law` with the terms of ``params`` on ``ground``."""
+    terms = jnp.asarray(law_terms(params, ground))
+    return lambda pos, vel: shared_law(terms, pos, vel)
 
 
 def feet(q: jax.Array, qd: jax.Array, s0: float) -> tuple[jax.Array, jax.Array]:
@@ -60,4 +69,4 @@ def feet(q: jax.Array, qd: jax.Array, s0: float) -> tuple[jax.Array, jax.Array]:
     return pos, vel
 
 
-__all__ = ["Law", "check_supported", "feet", "make_law"]
+__all__ = ["Law", "check_supported", "feet", "law_terms", "make_law", "shared_law"]

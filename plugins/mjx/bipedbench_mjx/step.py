@@ -21,19 +21,27 @@ NU = 10  #: length of the input vector u
 NOUT = 8  #: length of the output vector
 
 Step = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+ModelStep = Callable[[mjx.Model, jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
 
 
 def make_step(model: MjxModel, native: bool, fixed_hip: bool) -> Step:
-    """``step(y, u) -> (y⁺, out)``: slide targets into the equality rows' data, the foot forces
-    into ``xfrc_applied`` of the foot bodies (their COM is the foot point), then ``mjx.step``."""
-    mx = model.mx
+    """``step(y, u) -> (y⁺, out)`` on ``model`` (:func:`make_model_step` with its ``mx``)."""
+    step, mx = make_model_step(model, native, fixed_hip), model.mx
+    return lambda y, u: step(mx, y, u)
+
+
+def make_model_step(model: MjxModel, native: bool, fixed_hip: bool) -> ModelStep:
+    """``step(mx, y, u) -> (y⁺, out)`` on ``mx``, a device model of ``model``'s structure (its
+    numbers may differ, e.g. the time step: the batched rollout vmaps over them): slide targets
+    into the equality rows' data, the foot forces into ``xfrc_applied`` of the foot bodies (their
+    COM is the foot point), then ``mjx.step``."""
     nq = model.mj.nq
-    data0 = mjx.make_data(mx)
+    data0 = mjx.make_data(model.mx)
     feet = jnp.array(model.feet)
     fxz = jnp.array([0, 2])
     foot1 = model.foot_geoms[1]
 
-    def step(y: jax.Array, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    def step(mx: mjx.Model, y: jax.Array, u: jax.Array) -> tuple[jax.Array, jax.Array]:
         m = mx.replace(eq_data=mx.eq_data.at[:4, 0].set(u[:4]))
         if fixed_hip:
             hip = jnp.stack([u[8], 0.0, u[9]])
@@ -60,4 +68,4 @@ def _contact_grf(d: mjx.Data, foot1: int) -> jax.Array:
     return per_foot[:, ::2].reshape(4)
 
 
-__all__ = ["NOUT", "NU", "Step", "make_step"]
+__all__ = ["NOUT", "NU", "ModelStep", "Step", "make_model_step", "make_step"]
