@@ -49,6 +49,8 @@ def result_row(rec: Recording, metrics: dict[str, Any]) -> dict[str, Any]:
         "spec_hash": spec_hash(scen.body, scen.ground, scen.contact, scen.gait),
         "gait_source": scen.gait_source, "slope": scen.ground.slope, "push_mps": scen.push,
     }
+    if not scen.ground.straight:  # "slope" is then the nominal piece's
+        row["ground"] = scen.ground.describe()
     if scen.gait_warning:
         row["gait_warning"] = scen.gait_warning
     row.update(metrics)

@@ -103,6 +103,12 @@ def test_touchdowns_beyond_the_kink_land_on_the_climb(walks, engine):
     assert landed >= 2
 
 
+def test_a_result_row_names_the_profile(ramp_toml):
+    row, _ = run_trial("reference", load_scenario(ramp_toml).with_overrides({"duration": 0.1}),
+                       "shared")
+    assert row["status"] == "walking" and row["ground"] == "test-ramp (2 pieces)"
+
+
 def test_reference_and_mujoco_agree_on_the_ramp(walks):
     """Within the conformance tolerance over the first 2 s (two touchdowns on the climb); the
     unstable orbit parts them later, on the line as well (2.0 mm, 2.5 mrad by 3 s)."""
