@@ -18,6 +18,7 @@ Frame: x forward, z up (m); slopes in rad, positive uphill towards +x.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
@@ -54,7 +55,7 @@ class Slab(NamedTuple):
 
 
 @dataclass(frozen=True)
-class Terrain:
+class Terrain(ABC):
     """A ground profile (see the module docstring). Subclasses are frozen dataclasses whose
     fields are the scenario's ``[ground]`` keys, registered under ``kind`` by
     :func:`register_terrain`."""
@@ -71,9 +72,9 @@ class Terrain:
         """What a ``[ground]`` table names besides the fields: its ``kind`` (none for a line)."""
         return {} if self.kind == Ground.kind else {"kind": self.kind}
 
+    @abstractmethod
     def pieces(self) -> tuple[Piece, ...]:
         """The profile's straight pieces, left to right, the first from x = −inf."""
-        raise NotImplementedError
 
     @cached_property
     def _pieces(self) -> tuple[Piece, ...]:

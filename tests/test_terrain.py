@@ -48,6 +48,20 @@ class Ramp(Terrain):
                 Piece(self.x_start, self.x_start, 0.0, -math.sin(self.climb), math.cos(self.climb)))
 
 
+def climb_landings(rec, delay: float) -> list[tuple[float, float]]:
+    """(x, z) m of the landing foot ``delay`` s after each touchdown ≥ 0.2 m up the ramp (the
+    climb ≥ 4 mm above the level there), within the run."""
+    ground, s0, out = rec.scenario.ground, rec.scenario.body.foot_offset, []
+    for t_on, foot, sign in rec.detail.events:
+        n = int(np.searchsorted(rec.t, t_on + delay))
+        if sign < 0 or n >= len(rec.t):
+            continue
+        px, pz = foot_kinematics(rec.q[n], rec.qd[n], s0)[0][int(foot)]
+        if px > ground.x_start + 0.2:
+            out.append((float(px), float(pz)))
+    return out
+
+
 @pytest.fixture(scope="module")
 def ramp_toml(tmp_path_factory):
     """A scenario file on the ramp, with the level gait and the reference's orbit start."""
@@ -90,17 +104,11 @@ def test_the_walk_feels_the_second_piece(walks, engine):
 def test_touchdowns_beyond_the_kink_land_on_the_climb(walks, engine):
     rec = walks[engine, "ramp"]
     ground = rec.scenario.ground
-    landed = 0
-    for t_on, foot, sign in rec.detail.events:
-        if sign < 0:
-            continue
-        n = int(np.searchsorted(rec.t, t_on + 0.02))  # loaded, 20 ms after the touchdown
-        px, pz = foot_kinematics(rec.q[n], rec.qd[n], rec.scenario.body.foot_offset)[0][int(foot)]
-        if px > ground.x_start + 0.2:  # the climb is ≥ 4 mm above the level there
-            landed += 1
-            assert pz > 0.5 * ground.height(px)  # nearer the climb than the level ground,
-            assert -1e-4 < ground.penetration(px, pz) < 4e-3  # in it by the law's millimetres
-    assert landed >= 2
+    landed = climb_landings(rec, 0.02)  # loaded, 20 ms after the touchdown
+    for px, pz in landed:
+        assert pz > 0.5 * ground.height(px)  # nearer the climb than the level ground,
+        assert -1e-4 < ground.penetration(px, pz) < 4e-3  # in it by the law's millimetres
+    assert len(landed) >= 2
 
 
 def test_a_result_row_names_the_profile(ramp_toml):
@@ -194,14 +202,9 @@ def test_native_contact_builds_the_profile(engine):
     assert np.abs(a.q - b.q).max() < 1e-9  # m, rad: the boxes' faces are the line
 
     rec = run(engine, replace(level, ground=Ramp(), duration=2.5), "native")
-    ground, landed = rec.scenario.ground, 0
-    for t_on, foot, sign in rec.detail.events:
-        n = int(np.searchsorted(rec.t, t_on + 2e-3))  # 2 ms on: a rigid foot may lift again soon
-        if sign < 0 or n >= len(rec.t):
-            continue
-        px, pz = foot_kinematics(rec.q[n], rec.qd[n], rec.scenario.body.foot_offset)[0][int(foot)]
-        if px > ground.x_start + 0.2:
-            landed += 1
-            assert pz > 0.5 * ground.height(px)  # on the climb,
-            assert abs(ground.penetration(px, pz)) < 2e-3  # at its surface within millimetres
-    assert landed >= 1
+    ground = rec.scenario.ground
+    landed = climb_landings(rec, 2e-3)  # 2 ms on: a rigid foot may lift again soon
+    for px, pz in landed:
+        assert pz > 0.5 * ground.height(px)  # on the climb,
+        assert abs(ground.penetration(px, pz)) < 2e-3  # at its surface within millimetres
+    assert len(landed) >= 1
