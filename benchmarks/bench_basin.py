@@ -4,7 +4,7 @@
                                      [--grid 21] [--steps 10] [--json]
 
 Each slice runs every cell afresh (the cache is bypassed) through the same
-``bipedbench.parallel.run_tasks`` that ``bipedbench stability`` uses, one after the other in one
+``bipedbench.runner.parallel.run_tasks`` that ``bipedbench stability`` uses, one after the other in one
 process; the cluster's start-up is timed apart from its slice. Prints the three wall times side
 by side with each one's speed-up over 1 worker (the issue's targets: a 21 × 21 slice within
 5 min on this 2-core machine, ≥ 1.8× on 2 workers).
@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bipedbench.robustness import PHI1D_RANGE, XD_RANGE, Runner, basin_runs, combos
+from bipedbench.studies.robustness import PHI1D_RANGE, XD_RANGE, Runner, basin_runs, combos
 
 
 def time_slice(runs: list, out: Path, steps: int, workers: int, executor: str = "local",

@@ -22,7 +22,7 @@ from pathlib import Path
 
 def validate(out: Path, engines: str | None, workers: int | None, force: bool) -> float:
     """s of wall time of one `bipedbench validate compass --out out` (its output discarded)."""
-    cli = "import sys; from bipedbench.cli import main; sys.exit(main())"
+    cli = "import sys; from bipedbench.app.cli import main; sys.exit(main())"
     cmd = [sys.executable, "-c", cli, "validate", "compass", "--out", str(out)]
     cmd += (["--engines", engines] if engines else []) + (["--workers", str(workers)] if workers else [])
     cmd += ["--force"] if force else []

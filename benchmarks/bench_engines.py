@@ -5,14 +5,14 @@
 
 Prints, measured side by side in one run (interleaved repetitions, best of each), the
 driver's steps/s, the adapter's bare loop's steps/s and their ratio (aim ≤ 1.3). See
-:mod:`bipedbench.bench`.
+:mod:`bipedbench.app.bench`.
 """
 
 from __future__ import annotations
 
 import sys
 
-from bipedbench.cli import main
+from bipedbench.app.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["bench", *sys.argv[1:]]))

@@ -4,7 +4,7 @@
                                          [--contact shared] [--json]
 
 Both run the same cells in this one process, one after the other: the grid × grid basin starts
-of the mjx combination (``bipedbench.robustness.basin_runs`` / ``basin_initial``: the stored
+of the mjx combination (``bipedbench.studies.robustness.basin_runs`` / ``basin_initial``: the stored
 orbit start with ẋ and φ̇1 offset) of the same resolved scenario, each ``--duration`` s of
 simulated time (a stability run's full length is (steps + 5)·T_step, ~15.5 s on level: pass
 it to measure that; the default keeps the script within a few minutes on 2 cores).
@@ -30,7 +30,8 @@ import jax
 import numpy as np
 from bipedbench_mjx.batch import run_batch
 
-from bipedbench.robustness import (
+from bipedbench.scenarios.driver import RECORD_DT, run
+from bipedbench.studies.robustness import (
     PHI1D_RANGE,
     XD_RANGE,
     basin_initial,
@@ -38,7 +39,6 @@ from bipedbench.robustness import (
     combos,
     duration_for,
 )
-from bipedbench.scenarios.driver import RECORD_DT, run
 
 
 def main() -> int:

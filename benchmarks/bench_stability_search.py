@@ -6,7 +6,7 @@
                                                 [--verbose]
 
 For each engine × contact mode, starts from the package's stored gait and orbit of that
-combination (``resolve_scenario``) and runs :func:`bipedbench.tuning.stability.stability_search`
+combination (``resolve_scenario``) and runs :func:`bipedbench.studies.tuning.stability.stability_search`
 with at most ``--budget`` candidates (each an orbit solve of up to 8 Levenberg–Marquardt
 iterations). Prints one line per combination: the start's and the best max |λ|, candidates
 solved and converged, the smooth radius of the best orbit's map along ẋ (m/s) and the wall
@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from bipedbench.scenarios.scenario import resolve_scenario
-from bipedbench.tuning.stability import stability_search, write_stable_gait
+from bipedbench.studies.tuning.stability import stability_search, write_stable_gait
 
 
 def main() -> int:

@@ -4,7 +4,7 @@
                                      [--workers 2] [--reps 2] [--json]
 
 The 1-worker and N-worker sweeps run interleaved in one process (best of ``--reps`` each),
-through the same ``bipedbench.parallel.run_tasks`` that ``compare`` uses; prints both wall
+through the same ``bipedbench.runner.parallel.run_tasks`` that ``compare`` uses; prints both wall
 times and the speed-up (the issue's target: ≥ 1.8 with 2 workers on a 2-core machine).
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bipedbench.bench_sweep import SWEEP_DURATION, bench_sweep
+from bipedbench.app.bench_sweep import SWEEP_DURATION, bench_sweep
 
 
 def main() -> int:

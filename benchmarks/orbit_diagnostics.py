@@ -22,13 +22,14 @@ from dataclasses import replace
 
 import numpy as np
 
+from bipedbench.analysis.orbit import solve_orbit
+from bipedbench.analysis.stepmap import NS, StepMap, swap
+from bipedbench.core.state import KNEE0
 from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.gait_file import gait_path, gaits_dir, load_gait
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.state import KNEE0
-from bipedbench.tuning.gait_file import gait_path, gaits_dir, load_gait, stored_orbit
-from bipedbench.tuning.orbit import solve_orbit
-from bipedbench.tuning.stepmap import NS, StepMap, swap
-from bipedbench.tuning.tune import tune
+from bipedbench.studies.tuning.tune import tune
+from bipedbench.studies.tuning.tuned_gait import stored_orbit
 
 
 def _stored(scenario: str, engine: str, contact: str):

@@ -18,11 +18,11 @@ from dataclasses import asdict, replace
 
 import numpy as np
 
+from bipedbench.analysis.orbit import solve_orbit
+from bipedbench.analysis.stepmap import StepMap
 from bipedbench.reports.metrics import compute_metrics
 from bipedbench.scenarios.driver import run
-from bipedbench.tuning.gait_file import gait_path, load_gait
-from bipedbench.tuning.orbit import solve_orbit
-from bipedbench.tuning.stepmap import StepMap
+from bipedbench.scenarios.gait_file import gait_path, load_gait
 
 scen, orbit0 = load_gait(gait_path("level", "reference", "shared"))
 s = np.array(orbit0["section"])

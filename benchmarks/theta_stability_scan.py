@@ -15,9 +15,10 @@ import json
 import time
 from dataclasses import replace
 
-from bipedbench.tuning.gait_file import gaits_dir, load_gait, stored_orbit
-from bipedbench.tuning.orbit import solve_orbit
-from bipedbench.tuning.stepmap import StepMap
+from bipedbench.analysis.orbit import solve_orbit
+from bipedbench.analysis.stepmap import StepMap
+from bipedbench.scenarios.gait_file import gaits_dir, load_gait
+from bipedbench.studies.tuning.tuned_gait import stored_orbit
 
 STEP, THETA_MAX, THETA_MIN = 0.01, 0.40, 0.20  #: rad
 

@@ -12,8 +12,8 @@ import json
 import numpy as np
 import pytest
 
-from bipedbench.bench_harness import problem
-from bipedbench.cli import main
+from bipedbench.app.bench_harness import problem
+from bipedbench.app.cli import main
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import describe, get_engine
 from bipedbench.scenarios.driver import simulate

@@ -5,7 +5,7 @@ import sys
 import pandas as pd
 import pytest
 
-from bipedbench.cli import main
+from bipedbench.app.cli import main
 
 RUN_KEYS = {
     "engine", "engine_version", "scenario", "contact", "dt", "duration", "status", "steps_total",
@@ -51,7 +51,7 @@ def test_bad_input_is_one_line_exit_2(argv, needle, capsys):
 
 
 def test_engines_json_is_clean_json():
-    out = subprocess.run([sys.executable, "-m", "bipedbench.cli", "engines", "--json"],
+    out = subprocess.run([sys.executable, "-m", "bipedbench.app.cli", "engines", "--json"],
                          capture_output=True, text=True, check=True).stdout
     infos = {d["name"]: d for d in json.loads(out)}
     assert {"reference", "mujoco", "pybullet", "dart", "pymunk"} <= set(infos)
@@ -62,7 +62,7 @@ def test_export_commands_write_loadable_models(tmp_path):
     import mujoco
     import pybullet as p
 
-    from bipedbench.spec import BipedSpec
+    from bipedbench.core.spec import BipedSpec
 
     spec = BipedSpec()
     assert main(["export", "--format", "mjcf", "--out", str(tmp_path / "b.xml")]) == 0

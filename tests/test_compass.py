@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.validation.compass import TOLERANCE, scenario_at
-from bipedbench.validation.compass_map import (
+from bipedbench.studies.validation.compass import TOLERANCE, scenario_at
+from bipedbench.studies.validation.compass_map import (
     TOUCH_DEPTH,
     EngineCompassMap,
     expand_section,
@@ -18,8 +18,8 @@ from bipedbench.validation.compass_map import (
     reduce_section,
     seed_section,
 )
-from bipedbench.validation.compass_report import compass_report_section
-from bipedbench.validation.rigid_compass import ALPHA, RigidCompass
+from bipedbench.studies.validation.compass_report import compass_report_section
+from bipedbench.studies.validation.rigid_compass import ALPHA, RigidCompass
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_reference_finds_the_passive_gait(scen, published):
 def test_stepped_step_map_is_smooth(scen, published, coordinate):
     """A stepped engine's step map has one derivative from 1e-8 to 1e-6 (no event between
     the engine's time steps, no cubic through end-of-step velocities)."""
-    from bipedbench.validation.compass import available_engines
+    from bipedbench.studies.validation.compass import available_engines
 
     if "mujoco" not in available_engines(("mujoco",)):
         pytest.skip("mujoco not installed")
@@ -172,7 +172,7 @@ ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
 def test_every_engine_finds_the_passive_gait(engine, published):
     """At the scenario's contact at dt = 1e-4 every engine finds the periodic passive gait
     (residual ≤ 1e-8), period and impact angle within the tolerance."""
-    from bipedbench.validation.compass import available_engines
+    from bipedbench.studies.validation.compass import available_engines
 
     if engine not in available_engines((engine,)):
         pytest.skip(f"{engine} not installed")
@@ -194,7 +194,7 @@ def test_pieces_are_cached_by_key(tmp_path, monkeypatch):
     engine version is a different key."""
     from tqdm import tqdm
 
-    from bipedbench.validation import compass
+    from bipedbench.studies.validation import compass
 
     monkeypatch.setattr(compass, "_task", _fake_task)
     pieces = [compass.Piece("mujoco", 1e6, "cycle"), compass.Piece("dart", 1e5, "sweep")]
@@ -218,7 +218,7 @@ def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
     starts the run at mid-swing on it, its clock at the engine's step period."""
     from bipedbench.reports.steps import orbit_section
     from bipedbench.scenarios.scenario import _content_mismatch, read_gait_file, with_tuned_gait
-    from bipedbench.validation.compass import available_engines, store_cycle_gaits
+    from bipedbench.studies.validation.compass import available_engines, store_cycle_gaits
 
     if "mujoco" not in available_engines(("mujoco",)):
         pytest.skip("mujoco not installed")
@@ -242,7 +242,7 @@ def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
 def test_rigid_period_doubling_slope():
     """The published walker's period-one gait doubles where a multiplier passes −1: just
     below that slope the margin is positive, just above it negative."""
-    from bipedbench.validation.rigid_compass import flip_margin, period_doubling_slope
+    from bipedbench.studies.validation.rigid_compass import flip_margin, period_doubling_slope
 
     deg, cyc = period_doubling_slope(tol_deg=1e-4)
     assert 4.25 < deg < 4.5
@@ -254,7 +254,7 @@ def test_rigid_period_doubling_slope():
 def test_rigid_period_two_cycle_beyond_the_doubling():
     """Past the doubling the two-step map has a stable fixed point whose impacts alternate
     around the (now unstable) period-one cycle; one step maps it onto its other half."""
-    from bipedbench.validation.compass_doubling import RigidBranch, alpha
+    from bipedbench.studies.validation.compass_doubling import RigidBranch, alpha
 
     deg = 4.49  # 0.1° past the published model's doubling
     branch = RigidBranch(RigidCompass.published)
@@ -271,7 +271,7 @@ def test_rigid_period_two_cycle_beyond_the_doubling():
 def test_rigid_route():
     """The rigid piece's route: the branch stable before the doubling and unstable after it,
     a period-two cycle at every slope listed past it."""
-    from bipedbench.validation.compass_doubling import rigid_route
+    from bipedbench.studies.validation.compass_doubling import rigid_route
 
     route = rigid_route()
     assert 4.25 < route["slope_deg"] < 4.5
@@ -283,8 +283,8 @@ def test_engine_route_brackets_and_interpolates_the_flip(monkeypatch):
     """The engines' route on an analytic stand-in (a complex pair below 4.1°, then a real
     multiplier −0.9 − x − 3x², x = slope − 4.1°): it bisects across the complex pair, takes
     false-position steps, and finds where the multiplier is −1; without a crossing it fails."""
-    from bipedbench.validation import compass_doubling as cd
-    from bipedbench.validation.compass_map import EngineCycle
+    from bipedbench.studies.validation import compass_doubling as cd
+    from bipedbench.studies.validation.compass_map import EngineCycle
 
     base = scenario_at(load_scenario("compass-gait").contact.k)
     cycle = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
@@ -330,8 +330,8 @@ def test_engine_route_brackets_and_interpolates_the_flip(monkeypatch):
 def test_engine_route_locates_the_doubling_of_a_rigid_stand_in(monkeypatch):
     """The engines' route (continuation, bracketing, false position, period-two seeding) run
     on the spec's rigid model standing in for an engine finds that model's doubling slope."""
-    from bipedbench.validation import compass_doubling as cd
-    from bipedbench.validation.compass_map import EngineCycle
+    from bipedbench.studies.validation import compass_doubling as cd
+    from bipedbench.studies.validation.compass_map import EngineCycle
 
     base = scenario_at(load_scenario("compass-gait").contact.k)
     branch = cd.RigidBranch(lambda a: RigidCompass.from_spec(base.body, a))
@@ -365,7 +365,7 @@ def test_report_has_the_doubling_table_and_bifurcation_figure():
     """Doubling rows add a table (Δ slope against the published model's) and a JSON figure."""
     import json
 
-    from bipedbench.validation.compass import RIGID, _judge_doubling
+    from bipedbench.studies.validation.compass import RIGID, _judge_doubling
 
     ref = 4.4
     rigid = {"engine": RIGID, "k": 1e6, "kind": "doubling", "status": "ok", "slope_deg": ref,

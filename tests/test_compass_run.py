@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import pytest
 
+from bipedbench.runner.trial import run_trial
 from bipedbench.scenarios.scenario import resolve_scenario
-from bipedbench.trial import run_trial
-from bipedbench.validation.compass import available_engines
-from bipedbench.validation.compass_run import FIELDS, run_fields
-from bipedbench.validation.rigid_compass import RigidCompass
+from bipedbench.studies.validation.compass import available_engines
+from bipedbench.studies.validation.compass_run import FIELDS, run_fields
+from bipedbench.studies.validation.rigid_compass import RigidCompass
 
 
 @pytest.fixture(scope="module")

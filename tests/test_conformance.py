@@ -2,7 +2,7 @@
 
 import pytest
 
-from bipedbench.conformance import CHECKS, run_check
+from bipedbench.app.conformance import CHECKS, run_check
 from bipedbench.engines.registry import BUILTIN, describe, get_engine
 
 from .conftest import engine_params

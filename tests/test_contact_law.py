@@ -8,13 +8,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bipedbench.contact import ContactLaw, implicit_slip, tangential_masses
-from bipedbench.contact import hunt_crossley_restitution as hc_restitution
+from bipedbench.core.contact import ContactLaw, implicit_slip, tangential_masses
+from bipedbench.core.contact import hunt_crossley_restitution as hc_restitution
+from bipedbench.core.errors import SpecError
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground, spec_hash
+from bipedbench.core.state import NQ, PHI0, Z, foot_kinematics
 from bipedbench.engines.registry import get_engine
-from bipedbench.errors import SpecError
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.spec import BipedSpec, ContactParams, Ground, spec_hash
-from bipedbench.state import NQ, PHI0, Z, foot_kinematics
 
 SPEC = BipedSpec()
 HC = ContactParams(law="hunt-crossley", d=100.0)
@@ -42,7 +42,7 @@ def test_hunt_crossley_is_zero_at_touchdown_and_follows_its_formula(slope):
 
 def drop(contact: ContactParams, v0: float) -> float:
     """Restitution of the walker dropped onto both feet, legs vertical (a point mass), g ≈ 0."""
-    from bipedbench.conformance import HoldProgram
+    from bipedbench.app.conformance import HoldProgram
     from bipedbench.engines.base import SimSetup
     from bipedbench.engines.reference import ReferenceEngine
 
@@ -155,7 +155,7 @@ def test_a_walking_stance_foot_does_not_chatter_in_mujoco():
     """The landing foot of the conformance gait (touchdown at 0.197 s, ≈ 5 BW) at dt = 1e-4: sign
     changes of its tangential velocity over 0.20–0.25 s of stance (204 explicit, 0 implicit)."""
     pytest.importorskip("mujoco")
-    from bipedbench import conformance
+    from bipedbench.app import conformance
 
     def sign_changes(friction: str) -> int:
         scen = conformance._level_scenario()
@@ -172,7 +172,7 @@ def test_a_walking_stance_foot_does_not_chatter_in_mujoco():
 
 def test_bare_loop_matches_the_driver_under_hunt_crossley():
     pytest.importorskip("mujoco")
-    from bipedbench.bench_harness import problem
+    from bipedbench.app.bench_harness import problem
     from bipedbench.scenarios.driver import simulate
 
     p = problem("mujoco", "shared")
@@ -223,7 +223,7 @@ def test_implicit_law_needs_the_body():
 def test_implicit_friction_stays_within_the_conformance_tolerances(engine):
     """Shared mode with the implicit friction: the conformance gait's hip and leg angles within
     1 mm / 1 mrad of the reference over the first second, as with the explicit friction."""
-    from bipedbench import conformance
+    from bipedbench.app import conformance
 
     ref = conformance.reference_walk(1e-4, conformance.AGREEMENT_DURATION, 1e-10)
     scen = conformance._level_scenario()
@@ -240,7 +240,7 @@ def test_check_engine_runs_the_suite_with_the_chosen_law():
     reference's solution included, under that law."""
     import contextvars
 
-    from bipedbench import conformance
+    from bipedbench.app import conformance
 
     law = ContactParams(law="hunt-crossley", d=40.0, friction="implicit")
 
@@ -260,7 +260,7 @@ def test_hunt_crossley_touchdown_force_starts_from_zero(engine):
     """The conformance gait's touchdowns (normal speed v, 0.5–0.7 m/s) at dt = 1e-4: the force
     of a touchdown's first engine step is at most k·v·dt·(1 + d·v), the law after one step of
     penetration (→ 0 with dt), where Kelvin–Voigt's is its full c·v (~4.7 BW) at once."""
-    from bipedbench import conformance
+    from bipedbench.app import conformance
 
     def onsets(contact: ContactParams) -> list[tuple[float, float]]:
         """(force N, normal speed m/s just before) of every touchdown's first engine step."""

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bipedbench.errors import SpecError
+from bipedbench.core.errors import SpecError
 from bipedbench.scenarios.control import (
     NS,
     NU,
@@ -20,8 +20,8 @@ from bipedbench.scenarios.control import (
 )
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.gait import JointProgram
+from bipedbench.scenarios.gait_file import engine_gaits_dir, gaits_dir
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario
-from bipedbench.tuning.gait_file import engine_gaits_dir, gaits_dir
 
 ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake", "box2d")
 COMBINATIONS = [(s, e, c) for s in ("level", "slope") for e in ENGINES
@@ -175,7 +175,7 @@ def test_the_design_map_is_the_walk():
     """Two steps of a controlled MuJoCo walk are two steps of the step map with the inputs the
     controller chose: the first exactly (the slides started where the blended program has
     them), the second to the slides' tracking lag, which the map does not carry over."""
-    from bipedbench.tuning.stepmap import StepMap
+    from bipedbench.analysis.stepmap import StepMap
 
     sc = resolve_scenario("slope", [], "mujoco", "shared")
     s_star = np.array(sc.control.section)

@@ -9,15 +9,15 @@ import pytest
 
 pytest.importorskip("dartpy")
 
-from bipedbench.contact import ContactLaw  # noqa: E402
+from bipedbench.core.contact import ContactLaw  # noqa: E402
+from bipedbench.core.errors import EngineUnavailable  # noqa: E402
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
+from bipedbench.core.state import foot_kinematics  # noqa: E402
 from bipedbench.engines.base import SimSetup  # noqa: E402
 from bipedbench.engines.dart import DartEngine  # noqa: E402
-from bipedbench.errors import EngineUnavailable  # noqa: E402
 from bipedbench.scenarios.driver import run  # noqa: E402
 from bipedbench.scenarios.gait import JointProgram  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
-from bipedbench.state import foot_kinematics  # noqa: E402
 
 SPEC = BipedSpec()
 Z4 = np.zeros(4)

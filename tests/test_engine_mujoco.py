@@ -9,14 +9,14 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from bipedbench.contact import ContactLaw  # noqa: E402
+from bipedbench.core.contact import ContactLaw  # noqa: E402
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
 from bipedbench.engines.base import Capability, SimSetup  # noqa: E402
 from bipedbench.engines.mujoco import MujocoEngine  # noqa: E402
 from bipedbench.export.mjcf import foot_inv_weight, native_contact_params, to_mjcf  # noqa: E402
 from bipedbench.scenarios.driver import run  # noqa: E402
 from bipedbench.scenarios.gait import JointProgram  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
 
 SPEC = BipedSpec()
 CP = ContactParams()

@@ -12,14 +12,14 @@ import pytest
 
 pb = pytest.importorskip("pybullet")
 
-from bipedbench.contact import ContactLaw  # noqa: E402
+from bipedbench.core.contact import ContactLaw  # noqa: E402
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
 from bipedbench.engines.base import SimSetup  # noqa: E402
 from bipedbench.engines.pybullet import PybulletEngine  # noqa: E402
 from bipedbench.export.urdf import JOINT_NAMES, to_urdf  # noqa: E402
 from bipedbench.scenarios.driver import run  # noqa: E402
 from bipedbench.scenarios.gait import JointProgram, initial_state  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
 
 SPEC = BipedSpec()
 CONTACT = ContactParams()

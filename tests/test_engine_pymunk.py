@@ -9,14 +9,14 @@ import pytest
 
 pytest.importorskip("pymunk")
 
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
+from bipedbench.core.state import NQ, foot_kinematics  # noqa: E402
 from bipedbench.engines.base import Capability, SimSetup  # noqa: E402
 from bipedbench.engines.pymunk import PymunkEngine  # noqa: E402
 from bipedbench.engines.registry import get_engine  # noqa: E402
 from bipedbench.scenarios.driver import run, simulate  # noqa: E402
 from bipedbench.scenarios.gait import JointProgram, initial_state  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
-from bipedbench.state import NQ, foot_kinematics  # noqa: E402
 
 SPEC = BipedSpec()
 CONTACT = ContactParams()
@@ -229,8 +229,8 @@ def test_compass_spec_stands_still():
 def test_compass_step_matches_reference():
     """One passive compass step from the published cycle's touchdown: pymunk vs the
     engine-free reference (MuJoCo differs from it by 2e-3 s and 0.06 rad/s here)."""
-    from bipedbench.validation.compass_map import EngineCompassMap, seed_section
-    from bipedbench.validation.rigid_compass import RigidCompass
+    from bipedbench.studies.validation.compass_map import EngineCompassMap, seed_section
+    from bipedbench.studies.validation.rigid_compass import RigidCompass
 
     scen = load_scenario("compass-gait")
     s = seed_section(RigidCompass.published().limit_cycle(), scen)

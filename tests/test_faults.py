@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from bipedbench.compare import compare
+from bipedbench.app.compare import compare
 
 FAULTY = [f"tests.faulty_engines:{c}" for c in ("AbortEngine", "HangEngine", "NaNEngine")]
 REAL_COLUMNS = ["engine", "scenario", "contact", "status", "steps_total", "step_length_m",
@@ -49,7 +49,7 @@ def test_faulty_engines_are_reported_and_cost_nothing_else(tmp_path):
 
 def test_killed_compare_resumes_without_recomputing(tmp_path):
     out = tmp_path / "rep"
-    cmd = [sys.executable, "-m", "bipedbench.cli", "compare", "--engines", "reference",
+    cmd = [sys.executable, "-m", "bipedbench.app.cli", "compare", "--engines", "reference",
            "--scenarios", "level,slope", "--contact", "shared", "--duration", "1.5",
            "--workers", "1", "--csv", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bipedbench.cli import main
-from bipedbench.errors import SpecError
-from bipedbench.outputs import check_out_dir, check_out_file
+from bipedbench.app.cli import main
+from bipedbench.core.errors import SpecError
+from bipedbench.core.io import check_out_dir, check_out_file
 from bipedbench.scenarios.scenario import Scenario, load_scenario, with_tuned_gait
 
 FUZZ = settings(max_examples=400, deadline=None, derandomize=True,

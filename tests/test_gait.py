@@ -3,11 +3,11 @@ import math
 import numpy as np
 import pytest
 
-from bipedbench.contact import ContactLaw
+from bipedbench.core.contact import ContactLaw
+from bipedbench.core.spec import ContactParams, Ground
+from bipedbench.core.state import foot_kinematics
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.spec import ContactParams, Ground
-from bipedbench.state import foot_kinematics
 
 
 @pytest.mark.parametrize("name", ["level", "slope"])

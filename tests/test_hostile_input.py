@@ -151,7 +151,7 @@ def test_dt_and_duration_together(argv, needle, tmp_path):
     (["level", "reference", "/nonexistent.toml"], "is not a file"),
 ])
 def test_tune_module_arguments(argv, needle, capsys):
-    from bipedbench.tuning.tune import main
+    from bipedbench.studies.tuning.tune import main
 
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -18,10 +18,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from bipedbench import cache
-from bipedbench.cli import main
-from bipedbench.compare import compare, tidy
+from bipedbench.app.cli import main
+from bipedbench.app.compare import compare, tidy
 from bipedbench.engines import registry
+from bipedbench.runner import cache
 from tests.test_registry import fake_ep
 
 ROOT = Path(__file__).parents[1]
@@ -267,7 +267,7 @@ def _default_sigint() -> None:
 
 
 def _compare_with_a_hung_worker(out: Path) -> tuple[subprocess.Popen, int]:
-    cmd = [sys.executable, "-m", "bipedbench.cli", "compare", "--engines", FAULTY + "HangEngine",
+    cmd = [sys.executable, "-m", "bipedbench.app.cli", "compare", "--engines", FAULTY + "HangEngine",
            "--scenarios", "level", "--contact", "shared", "--duration", "0.05", "--workers", "1",
            "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,

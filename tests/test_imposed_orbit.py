@@ -8,13 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bipedbench.cli import main
+from bipedbench.analysis.orbit import residual_batch, solve_orbit
+from bipedbench.analysis.stepmap import NS, StepMap, StepResult
+from bipedbench.app.cli import main
 from bipedbench.engines.registry import describe
 from bipedbench.scenarios.gait import Gait
+from bipedbench.scenarios.gait_file import gait_path, gaits_dir, load_gait
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.tuning.gait_file import gait_path, gaits_dir, load_gait, stored_orbit
-from bipedbench.tuning.orbit import residual_batch, solve_orbit
-from bipedbench.tuning.stepmap import NS, StepMap, StepResult
+from bipedbench.studies.tuning.tuned_gait import stored_orbit
 
 PAPER = {"theta_td": 0.32, "T_step": 1.035}  #: the paper's level walk (rad, s)
 PAPER_GAITS = ("level-paper-reference-shared.toml", "level-paper-hc-reference-shared.toml")
@@ -160,7 +161,7 @@ def test_paper_gait_resolves_from_the_level_orbit():
 @pytest.mark.slow
 def test_paper_hc_gait_resolves_from_the_random_search():
     """The stored Hunt–Crossley paper orbit from the tuner's random search (about 30 s)."""
-    from bipedbench.tuning.tune import tune
+    from bipedbench.studies.tuning.tune import tune
 
     scen = load_scenario("level", ["contact.law=hunt-crossley", "contact.d=100",
                                    f"gait.T_step={PAPER['T_step']}"])

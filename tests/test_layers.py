@@ -1,4 +1,5 @@
-"""The package's module-level imports form no cycle (imports inside functions are lazy by design)."""
+"""The package's layers: its module-level imports form no cycle (imports inside functions are lazy
+by design), and no module imports, at any level, from a layer above its own."""
 
 import ast
 from pathlib import Path
@@ -65,5 +66,56 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_no_import_cycle():
     graph = module_graph()
-    assert "bipedbench.reports.html" in graph["bipedbench.compare"]  # the walk sees the imports
+    assert "bipedbench.reports.html" in graph["bipedbench.app.compare"]  # the walk sees the imports
     assert cycles(graph) == []
+
+
+#: the package's layers, lowest first: a module may import from its own layer and those below
+LAYERS = ("core", "export", "engines", "scenarios", "reports", "analysis", "runner", "studies", "app")
+#: (importer, imported) pairs allowed to reach up, with the reason
+UPWARD_ALLOWED = {
+    ("bipedbench.studies.tuning.tune", "bipedbench.app.argtypes"):
+        "its `python -m` entry point parses options as the command line does",
+}
+
+
+def upward_imports() -> list[tuple[str, str, int]]:
+    """(importer, imported, line) for every import (lazy ones included, type-checking ones not)
+    from a higher layer than the importer's."""
+    def layer(module: str) -> int | None:
+        parts = module.split(".")
+        return LAYERS.index(parts[1]) if len(parts) > 1 and parts[1] in LAYERS else None
+
+    found = []
+    for path in ROOT.rglob("*.py"):
+        name = ".".join(("bipedbench", *path.relative_to(ROOT).with_suffix("").parts))
+        own = layer(name)
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                       and ast.unparse(node.test).endswith("TYPE_CHECKING") for n in ast.walk(node)}
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                targets = [node.module] if node.module != "bipedbench" else [
+                    f"bipedbench.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            for target in targets:
+                up = layer(target) if target.startswith("bipedbench.") else None
+                if own is not None and up is not None and up > own \
+                        and (name, target) not in UPWARD_ALLOWED:
+                    found.append((name, target, node.lineno))
+    return found
+
+
+def test_every_module_is_in_a_layer():
+    top = sorted(p.stem for p in ROOT.glob("*.py") if p.stem != "__init__")
+    assert top == [], top
+    assert sorted(p.name for p in ROOT.iterdir() if (p / "__init__.py").exists()) == sorted(LAYERS)
+
+
+def test_no_layer_imports_from_above():
+    assert upward_imports() == []

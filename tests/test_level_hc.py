@@ -18,9 +18,9 @@ import pytest
 
 from bipedbench.reports.metrics import analyze
 from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.gait_file import gait_path
 from bipedbench.scenarios.scenario import load_scenario, read_gait_file, resolve_scenario
-from bipedbench.tuning.gait_file import gait_path
-from bipedbench.tuning.tune import step_map_resolution
+from bipedbench.studies.tuning.tune import step_map_resolution
 
 from .conftest import engine_params
 
@@ -107,7 +107,7 @@ def test_touchdown_force_starts_below_a_tenth_of_body_weight(engine):
 
 
 def test_the_comparison_runs_it_with_the_shared_law_only(tmp_path):
-    from bipedbench.compare import compare
+    from bipedbench.app.compare import compare
     from bipedbench.scenarios import DEFAULT_SCENARIOS
 
     assert SCENARIO in DEFAULT_SCENARIOS.split(",")

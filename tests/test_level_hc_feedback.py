@@ -13,9 +13,9 @@ from dataclasses import replace
 
 import pytest
 
-from bipedbench.robustness import run_one
+from bipedbench.scenarios.gait_file import gait_path
 from bipedbench.scenarios.scenario import load_scenario, read_gait_file, resolve_scenario
-from bipedbench.tuning.gait_file import gait_path
+from bipedbench.studies.robustness import run_one
 
 from .conftest import engine_params
 

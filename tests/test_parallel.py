@@ -13,9 +13,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bipedbench.bench_sweep import bench_sweep, sweep_tasks, time_sweep
-from bipedbench.compare import compare
-from bipedbench.parallel import run_isolated, run_local
+from bipedbench.app.bench_sweep import bench_sweep, sweep_tasks, time_sweep
+from bipedbench.app.compare import compare
+from bipedbench.runner.parallel import run_isolated, run_local
 
 #: columns that legitimately differ between two runs of the same trial
 VOLATILE = ["wall_s", "rtf", "cached"]

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from bipedbench.core.state import PHI0, PHI1, X, Z
 from bipedbench.engines.reference import ReferenceEngine
 from bipedbench.reports.metrics import compute_metrics
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import load_scenario
-from bipedbench.state import PHI0, PHI1, X, Z
 
 
 class Tighter(ReferenceEngine):
@@ -50,10 +50,10 @@ def test_joint_forces_hold_the_legs_up_in_stance():
 
 def test_hanging_leg_slides_pull_with_the_weight_below_them():
     """Fixed hip, legs hanging at rest: ankle = −m_f g, knee = −(m_shank + m_f) g (pulling)."""
-    from bipedbench.conformance import HoldProgram
+    from bipedbench.app.conformance import HoldProgram
+    from bipedbench.core.spec import BipedSpec, ContactParams, Ground
     from bipedbench.engines.base import SimSetup
     from bipedbench.scenarios.driver import simulate
-    from bipedbench.spec import BipedSpec, ContactParams, Ground
 
     spec = BipedSpec()
     q0, qd0 = np.zeros(8), np.zeros(8)

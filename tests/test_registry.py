@@ -6,9 +6,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from bipedbench.cli import main
+from bipedbench.app.cli import main
+from bipedbench.core.errors import EngineUnavailable, UnknownEngine
 from bipedbench.engines import registry
-from bipedbench.errors import EngineUnavailable, UnknownEngine
 
 
 def fake_ep(name: str, value: str, dist: str):

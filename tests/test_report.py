@@ -13,7 +13,7 @@ import pytest
 from bipedbench.reports.html import format_delta, metric_tables, paper_rows, render, verdicts
 from bipedbench.reports.paper import claims
 from bipedbench.reports.tolerances import PAPER, SUMMARY_METRICS, VS_REFERENCE
-from bipedbench.validation.compass import compass_report_section
+from bipedbench.studies.validation.compass_report import compass_report_section
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 REF = {"step_period_s": 1.07, "step_length_m": 0.52, "speed_mps": 0.486, "theta_td_rad": 0.28,
@@ -147,7 +147,7 @@ def test_compass_rows_appear_once_with_a_result_column():
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory) -> Path:
-    from bipedbench.compare import compare
+    from bipedbench.app.compare import compare
 
     out = tmp_path_factory.mktemp("report")
     xss = out / "xss.toml"

@@ -8,8 +8,8 @@ from dataclasses import replace
 import pandas as pd
 import pytest
 
-from bipedbench.cli import main
-from bipedbench.robustness import (
+from bipedbench.app.cli import main
+from bipedbench.studies.robustness import (
     Runner,
     basin_runs,
     combos,

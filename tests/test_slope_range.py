@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from bipedbench.tuning.family import continue_arclength, folds
+from bipedbench.studies.tuning.family import continue_arclength, folds
 
 
 def _cubic(Z: np.ndarray) -> np.ndarray:
@@ -41,10 +41,10 @@ def test_arclength_ends_at_a_corner():
 
 
 def _family():
-    from bipedbench.tuning.family import stored_family
+    from bipedbench.studies.tuning.family import stored_family
 
     family = stored_family()
-    assert family is not None, "no stored slope family (python -m bipedbench.tuning.family)"
+    assert family is not None, "no stored slope family (python -m bipedbench.studies.tuning.family)"
     return family
 
 
@@ -71,8 +71,8 @@ def test_stored_family_is_one_branch_through_its_fold():
 
 @pytest.mark.parametrize("which", ["clean", "fold", "scuffing"])
 def test_stored_family_rows_satisfy_their_residual(which):
-    from bipedbench.tuning.family import FREE, family_scenario, slope_residual
-    from bipedbench.tuning.stepmap import NS
+    from bipedbench.analysis.stepmap import NS
+    from bipedbench.studies.tuning.family import FREE, family_scenario, slope_residual
 
     family = _family()
     rows = family["rows"]
@@ -89,8 +89,8 @@ def test_sweep_slope_gives_every_point_a_value_or_a_reason(monkeypatch):
     """With the basic motion stubbed (no landing downhill), each of the 9 points is a row
     with A and T_step or with the reason as its label; the family follows in arclength
     order."""
-    import bipedbench.tuning.basic_motion as bm
-    from bipedbench.sweeps import run_sweep
+    import bipedbench.studies.tuning.basic_motion as bm
+    from bipedbench.studies.sweeps import run_sweep
 
     def fake(spec, theta, slope, contact=None):
         if slope < 0:
@@ -115,8 +115,8 @@ def test_sweep_slope_gives_every_point_a_value_or_a_reason(monkeypatch):
 def test_basic_motion_lands_symmetrically_over_the_whole_range():
     """The basic motion at θ = 0.27 (knees on) has a symmetric landing at −0.2, 0 and 0.2 rad
     (about 2 min)."""
-    from bipedbench.spec import BipedSpec
-    from bipedbench.tuning.basic_motion import nominal_gait
+    from bipedbench.core.spec import BipedSpec
+    from bipedbench.studies.tuning.basic_motion import nominal_gait
 
     for alpha in (-0.2, 0.0, 0.2):
         n = nominal_gait(BipedSpec(), 0.27, alpha)
@@ -127,9 +127,9 @@ def test_basic_motion_lands_symmetrically_over_the_whole_range():
 def test_basic_motion_knee_program_swaps_the_leg_lengths_over_the_swing():
     """The basic motion's knee program (paper §4.1): uphill the front leg is shortest at the
     launch and longest one swing later, the rear the reverse; both feet start on the slope."""
+    from bipedbench.core.spec import BipedSpec, Ground
     from bipedbench.scenarios.gait import JointProgram
-    from bipedbench.spec import BipedSpec, Ground
-    from bipedbench.tuning.basic_motion import knee_gait
+    from bipedbench.studies.tuning.basic_motion import knee_gait
 
     spec, ground = BipedSpec(), Ground(slope=0.2)
     prog = JointProgram(knee_gait(0.27, 0.2, 0.8), spec, ground)

@@ -2,10 +2,10 @@ import math
 
 import pytest
 
-from bipedbench.config import parse_override
-from bipedbench.errors import SpecError
+from bipedbench.core.config import parse_override
+from bipedbench.core.errors import SpecError
+from bipedbench.core.spec import BipedSpec, Ground
 from bipedbench.scenarios.scenario import Scenario, load_scenario
-from bipedbench.spec import BipedSpec, Ground
 
 
 def test_derived_quantities_match_table_1():

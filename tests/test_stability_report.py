@@ -18,7 +18,7 @@ from bipedbench.reports.stability import (
     heat_maps,
     section,
 )
-from bipedbench.robustness_tables import ROW_COLUMNS, against_reference, merged
+from bipedbench.studies.robustness_tables import ROW_COLUMNS, against_reference, merged
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 STEPS = 10

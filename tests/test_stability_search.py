@@ -9,11 +9,12 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
+from bipedbench.analysis.orbit import solve_orbit
+from bipedbench.analysis.stepmap import NS, StepMap, StepResult
 from bipedbench.scenarios.gait import Gait
+from bipedbench.scenarios.gait_file import gait_path, load_gait
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario, with_tuned_gait
-from bipedbench.tuning.gait_file import gait_path, load_gait, stored_orbit
-from bipedbench.tuning.orbit import solve_orbit
-from bipedbench.tuning.stability import (
+from bipedbench.studies.tuning.stability import (
     BOUNDS,
     CONVERGED,
     STEPS,
@@ -22,7 +23,7 @@ from bipedbench.tuning.stability import (
     stability_search,
     write_stable_gait,
 )
-from bipedbench.tuning.stepmap import NS, StepMap, StepResult
+from bipedbench.studies.tuning.tuned_gait import stored_orbit
 
 BUDGET = 3
 

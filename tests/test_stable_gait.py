@@ -5,8 +5,8 @@ import pytest
 
 from bipedbench.reports.metrics import compute_metrics
 from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.gait_file import gaits_dir, load_gait
 from bipedbench.scenarios.scenario import load_scenario, with_tuned_gait
-from bipedbench.tuning.gait_file import gaits_dir, load_gait
 
 PATH = gaits_dir() / "stable-level-reference-shared.toml"
 

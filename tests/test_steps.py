@@ -7,9 +7,9 @@ import pytest
 from bipedbench.engines.registry import available
 from bipedbench.reports.metrics import HEADLINE, analyze
 from bipedbench.reports.steps import Stance, divergence_step, stances
+from bipedbench.runner.trial import run_trial, save_trial
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import resolve_scenario
-from bipedbench.trial import run_trial, save_trial
 
 BW_TOL = 1e-9
 
@@ -121,7 +121,7 @@ def test_touchdowns_agree_across_engines_within_one_engine_step():
 
 
 def test_compare_on_the_reference_gait_reports_divergence_steps(tmp_path):
-    from bipedbench.compare import compare
+    from bipedbench.app.compare import compare
 
     if "mujoco" not in available():
         pytest.skip("mujoco not installed")

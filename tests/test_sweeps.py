@@ -2,7 +2,7 @@
 
 import pytest
 
-from bipedbench.sweeps import classify_touchdown, run_sweep
+from bipedbench.studies.sweeps import classify_touchdown, run_sweep
 
 
 def test_classification_rule():
@@ -24,15 +24,15 @@ def test_step_length_sweep_goes_from_scuffing_to_flip_back(tmp_path):
 
 
 def test_slope_family_is_a_family_of_orbits_across_the_sweep():
-    """The stored slope family (python -m bipedbench.tuning.family): each row an orbit."""
+    """The stored slope family (python -m bipedbench.studies.tuning.family): each row an orbit."""
     from dataclasses import replace
 
     import numpy as np
 
-    from bipedbench.sweeps import _tuned_slope_points
-    from bipedbench.tuning.family import stored_family
-    from bipedbench.tuning.gait_file import gait_path, load_gait
-    from bipedbench.tuning.stepmap import StepMap
+    from bipedbench.analysis.stepmap import StepMap
+    from bipedbench.scenarios.gait_file import gait_path, load_gait
+    from bipedbench.studies.sweeps import _tuned_slope_points
+    from bipedbench.studies.tuning.family import stored_family
 
     family = stored_family()
     assert family is not None, "no stored slope family"

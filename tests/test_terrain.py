@@ -17,15 +17,15 @@ import numpy as np
 import pytest
 import tomli_w
 
-from bipedbench.config import num, to_dict, within
+from bipedbench.core.config import num, to_dict, within
+from bipedbench.core.errors import SpecError, Unsupported
+from bipedbench.core.state import PHI0, X, Z, foot_kinematics
+from bipedbench.core.terrain import Ground, Piece, Polyline, Terrain, register_terrain
 from bipedbench.engines.base import Capability, SimSetup
 from bipedbench.engines.registry import get_engine
-from bipedbench.errors import SpecError, Unsupported
+from bipedbench.runner.trial import run_trial
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario
-from bipedbench.state import PHI0, X, Z, foot_kinematics
-from bipedbench.terrain import Ground, Piece, Polyline, Terrain, register_terrain
-from bipedbench.trial import run_trial
 
 from .conftest import engine_params
 
@@ -171,7 +171,7 @@ def test_a_terrain_field_may_not_shadow_the_nominal_slope():
 
 
 def test_tuning_refuses_a_profile():
-    from bipedbench.tuning.search import BatchWalker
+    from bipedbench.engines.reference_batch import BatchWalker
 
     scen = load_scenario("level")
     with pytest.raises(Unsupported, match="straight ground"):

@@ -8,12 +8,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from bipedbench.analysis.stepmap import StepMap, swap
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground
 from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
-from bipedbench.spec import BipedSpec, ContactParams, Ground
-from bipedbench.tuning.basic_motion import _simulate
-from bipedbench.tuning.gait_file import TuneResult, gait_path, gait_toml, load_gait, stored_orbit, write_gait
-from bipedbench.tuning.stepmap import StepMap, swap
+from bipedbench.scenarios.gait_file import gait_path, gait_toml, load_gait
+from bipedbench.studies.tuning.basic_motion import _simulate
+from bipedbench.studies.tuning.tuned_gait import TuneResult, stored_orbit, write_gait
 
 LEVEL_REF = gait_path("level", "reference", "shared")
 

@@ -13,13 +13,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bipedbench.analysis.stepmap import StepMap
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import describe, get_engine
 from bipedbench.reports.metrics import compute_metrics
 from bipedbench.scenarios.driver import run
+from bipedbench.scenarios.gait_file import gait_path, load_gait
 from bipedbench.scenarios.scenario import resolve_scenario
-from bipedbench.tuning.gait_file import gait_path, load_gait
-from bipedbench.tuning.stepmap import StepMap
 
 from .conftest import engine_params
 

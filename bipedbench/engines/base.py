@@ -3,7 +3,7 @@
 An adapter is built from a :class:`SimSetup` (the spec, the ground, the contact law and
 mode, dt). The gait driver then only ever calls:
 
-* ``set_state(q, qd)`` / ``get_state()``: the full planar state, see :mod:`bipedbench.state`;
+* ``set_state(q, qd)`` / ``get_state()``: the full planar state, see :mod:`bipedbench.core.state`;
 * ``foot_state()``: world positions and velocities of both point feet, (2, 2) each: the
   state at which the engine will apply the next step's foot forces (the current state for
   most engines; pymunk, which applies forces at the end of its position update, reports the
@@ -39,7 +39,7 @@ Optional methods (the driver and the benchmark use them when present; "n/a" othe
 * ``bare_loop(n_steps, targets_pos, targets_vel)``: advance ``n_steps`` steps from the
   current state in the tightest loop the engine's raw API allows, doing the same work as
   ``step`` (the targets, in ``shared`` mode the shared law of
-  :class:`bipedbench.contact.ContactLaw` evaluated on the engine's foot state each step and
+  :class:`bipedbench.core.contact.ContactLaw` evaluated on the engine's foot state each step and
   applied) but nothing else: no recording, no checks, no metrics. ``targets_pos`` and
   ``targets_vel`` are ``(n_steps, 4)`` arrays, row n for the end of step n (as the driver
   passes them). Must end in the same state as the driver's loop would (``get_state()``
@@ -60,7 +60,7 @@ from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
-from bipedbench.spec import BipedSpec, ContactParams, Terrain
+from bipedbench.core.spec import BipedSpec, ContactParams, Terrain
 
 ContactMode = Literal["shared", "native", "off"]
 CONTACT_MODES: tuple[str, ...] = ("shared", "native")

@@ -48,8 +48,8 @@ import math
 import dartpy
 import numpy as np
 
+from bipedbench.core.state import NQ, feet_flat
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
-from bipedbench.state import NQ, feet_flat
 
 #: kg m², the moment given to point masses (torso, foot): DART warns on zero moments
 POINT_INERTIA = 1e-6
@@ -309,7 +309,7 @@ class DartEngine:
         ``setExtForce`` on each foot; ``world.step(False)``. No recording, no checks;
         ``foot_grf``/``joint_forces`` are not kept up to date.
         """
-        from bipedbench.contact import ContactLaw, sample_every
+        from bipedbench.core.contact import ContactLaw, sample_every
 
         skel, world = self._skel, self._world
         get_q, get_qd, set_cmd, world_step = (skel.getPositions, skel.getVelocities,

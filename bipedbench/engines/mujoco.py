@@ -43,8 +43,9 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
+from bipedbench.core.errors import Unsupported
+from bipedbench.core.state import NQ, X, Z, feet_flat
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
-from bipedbench.errors import Unsupported
 from bipedbench.export.mjcf import (
     CONTACT_IMPEDANCE,
     SLIDES,
@@ -53,9 +54,8 @@ from bipedbench.export.mjcf import (
     native_contact_params,
     to_mjcf,
 )
-from bipedbench.state import NQ, X, Z, feet_flat
 
-#: MuJoCo joint names in the order of bipedbench.state.Q_NAMES
+#: MuJoCo joint names in the order of bipedbench.core.state.Q_NAMES
 JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
 
 
@@ -233,7 +233,7 @@ class MujocoEngine:
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""
-        # same kinematics as bipedbench.state.foot_kinematics, on plain floats (fast);
+        # same kinematics as bipedbench.core.state.foot_kinematics, on plain floats (fast);
         # MuJoCo's own xpos would be one step stale after mj_step
         d = self.data
         if self._fixed:
@@ -275,7 +275,7 @@ class MujocoEngine:
                 target[:] = targets_pos[n]
                 mj_step(m, d)
             return
-        from bipedbench.contact import ContactLaw, sample_every
+        from bipedbench.core.contact import ContactLaw, sample_every
 
         setup = self.setup
         law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)

@@ -54,9 +54,9 @@ from importlib import metadata
 
 import numpy as np
 
+from bipedbench.core.state import feet_flat
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.export.urdf import FOOT_LINKS, JOINT_NAMES, to_urdf
-from bipedbench.state import feet_flat
 
 
 def _import_quietly():
@@ -294,7 +294,7 @@ class PybulletEngine:
         motors; ``stepSimulation``. No recording, no checks (the adapter's cached joint
         states are dropped: read again on demand).
         """
-        from bipedbench.contact import ContactLaw, sample_every
+        from bipedbench.core.contact import ContactLaw, sample_every
 
         cid, body, joints, prescribed = self._cid, self.body, self.joints, self.prescribed
         foot0, foot1 = self.feet

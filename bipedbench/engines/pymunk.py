@@ -54,6 +54,7 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk_cffi import lib
 
+from bipedbench.core.state import NQ
 from bipedbench.engines.base import Capability, SimSetup
 from bipedbench.engines.pymunk_model import (
     FOOT,
@@ -68,7 +69,6 @@ from bipedbench.engines.pymunk_model import (
     build,
     teardown,
 )
-from bipedbench.state import NQ
 
 
 class PymunkEngine:
@@ -312,7 +312,7 @@ class PymunkEngine:
         one go through :meth:`step` (the last one so that ``get_state`` has the body rows
         before and after it). No recording, no checks.
         """
-        from bipedbench.contact import ContactLaw, sample_every
+        from bipedbench.core.contact import ContactLaw, sample_every
 
         if n_steps <= 0:
             return

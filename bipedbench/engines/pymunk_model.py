@@ -53,8 +53,8 @@ import pymunk
 import pymunk.batch as pmbatch
 from pymunk._chipmunk_cffi import ffi, lib
 
+from bipedbench.core.spec import BipedSpec, Terrain
 from bipedbench.engines.base import NativeMapping, SimSetup
-from bipedbench.spec import BipedSpec, Terrain
 
 #: velocity-solver (Gauss–Seidel, warm-started) iterations per step without native contact:
 #: the joint tree converges far below what matters here (the slides track to ~4e-8 m;

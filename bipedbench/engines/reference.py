@@ -30,10 +30,10 @@ from typing import ClassVar
 import numpy as np
 
 import bipedbench
-from bipedbench.contact import ARMED, DISARMED, IN_CONTACT
+from bipedbench.core.contact import ARMED, DISARMED, IN_CONTACT
+from bipedbench.core.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
 from bipedbench.engines.reference_dynamics import Slides, WalkerDynamics
-from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
 
 RTOL = 1e-10
 ATOL = 1e-12
@@ -107,7 +107,7 @@ class ReferenceEngine:
         return q, qd
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        from bipedbench.state import foot_kinematics
+        from bipedbench.core.state import foot_kinematics
 
         q, qd = self.get_state()
         return foot_kinematics(q, qd, self.dynamics.s0)
@@ -122,7 +122,7 @@ class ReferenceEngine:
         pass
 
     def _guards(self, slides: Slides, modes):
-        """One event function per foot, by its state (see :class:`bipedbench.contact.ContactLaw`).
+        """One event function per foot, by its state (see :class:`bipedbench.core.contact.ContactLaw`).
 
         In contact: min(δ, F) down through 0 (lift-off), F the normal law's argument (Hunt–Crossley:
         k·δ·(1 + d·δ̇), zero at δ = 0 or at 1 + d·δ̇ = 0); armed: the same up through 0
@@ -270,11 +270,9 @@ class ReferenceEngine:
         """The program's parameters if the compiled solver is on and evaluates it, else None."""
         if not self._compiled:
             return None
-        from bipedbench.scenarios.control import SteppedProgram
-        from bipedbench.scenarios.gait import JointProgram
-
-        if type(slides).__call__ not in (JointProgram.__call__, SteppedProgram.__call__):
-            return None
+        kind = type(slides)
+        if getattr(kind, "kernel_evaluates", None) is not kind.__call__:
+            return None  # the kernel evaluates only the program whose call it was written for
         return slides.kernel_params()
 
     def _integrate_compiled(self, slides, params: np.ndarray, t_samples: np.ndarray):

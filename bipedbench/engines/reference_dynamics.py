@@ -10,7 +10,7 @@ Newton–Euler on the whole walker and moments about the hip for each leg give
     S1_i w_i·ḧ + S2_i φ̈_i = −2 Q_i φ̇_i − S1_i g sin φ_i + d_foot,i w_i·F_i
 
 with S1 = Σ m d, S2 = Σ (m d² + I), P1 = Σ m ḋ, P2 = Σ m d̈, Q = Σ m d ḋ and F_i the shared
-contact force on foot i (:mod:`bipedbench.contact`), applied on the branch where foot i is in
+contact force on foot i (:mod:`bipedbench.core.contact`), applied on the branch where foot i is in
 contact and zero on the others (no clamp inside a branch).
 
 Units: lengths m, angles rad, time s, forces N in the world frame; the integrated state is
@@ -24,9 +24,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from bipedbench.contact import ARMED, IN_CONTACT, normal_terms
+from bipedbench.core.contact import ARMED, IN_CONTACT, normal_terms
+from bipedbench.core.state import NQ
 from bipedbench.engines.base import SimSetup
-from bipedbench.state import NQ
 
 #: s -> (knee0, knee1, ankle0, ankle1) positions, velocities, accelerations
 Slides = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]

@@ -5,7 +5,7 @@ a foot's next contact state after its event.
 Ports of :class:`bipedbench.engines.reference.ReferenceEngine`'s ``_guards``, ``_crossed`` and
 ``_switch`` and of the event handling of ``solve_ivp(events=...)`` (``find_active_events``,
 ``brentq`` with xtol = rtol = 4·EPS). A foot's mode is ``DISARMED``, ``ARMED`` or
-``IN_CONTACT`` (:mod:`bipedbench.contact`). Units: time s, lengths m, forces N.
+``IN_CONTACT`` (:mod:`bipedbench.core.contact`). Units: time s, lengths m, forces N.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bipedbench.contact import ARMED, DISARMED, IN_CONTACT
+from bipedbench.core.contact import ARMED, DISARMED, IN_CONTACT
 from bipedbench.engines.reference_dop853 import (
     D_TOLD,
     EPS,

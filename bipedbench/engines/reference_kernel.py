@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bipedbench.contact import IN_CONTACT
+from bipedbench.core.contact import IN_CONTACT
 from bipedbench.engines.reference import PEAK_POINTS, PEAK_WINDOW_S
 from bipedbench.engines.reference_dop853 import (
     D_END,

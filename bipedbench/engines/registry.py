@@ -23,12 +23,12 @@ from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
 
-from bipedbench.errors import EngineUnavailable, UnknownEngine
+from bipedbench.core.errors import EngineUnavailable, UnknownEngine
 
 ENTRY_POINT_GROUP = "bipedbench.engines"
 PROBE_TIMEOUT_ENV = "BIPEDBENCH_PLUGIN_IMPORT_TIMEOUT"
 PROBE_TIMEOUT_S = 60.0  #: default limit of a plugin's trial import
-_PROBE = ("import importlib, sys; from bipedbench.parallel import die_with_parent; die_with_parent(); "
+_PROBE = ("import importlib, sys; from bipedbench.runner.parallel import die_with_parent; die_with_parent(); "
           "m, _, a = sys.argv[1].partition(':'); getattr(importlib.import_module(m), a)")
 _PROBED: dict[str, tuple[str | None, bool]] = {}  #: target -> (why it cannot load, is it an import error)
 _CHECKED: set[Any] = set()  #: adapter classes that passed :func:`_checked`

@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from bipedbench.spec import BipedSpec, ContactParams, Ground, Terrain
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground, Terrain
 
 #: kg m², own inertia given to point masses (MuJoCo needs a positive inertia on moving bodies)
 POINT_INERTIA = 1e-11
@@ -57,7 +57,7 @@ SLIDE_IMPEDANCE = 0.9999
 CONTACT_IMPEDANCE = 1e-4
 SOLVER_ITERATIONS = 100
 SOLVER_TOLERANCE = 1e-12
-#: prescribed slides, in the order of bipedbench.state.PRESCRIBED and of the equality rows
+#: prescribed slides, in the order of bipedbench.core.state.PRESCRIBED and of the equality rows
 SLIDES = ("knee0", "knee1", "ankle0", "ankle1")
 LEGS = ("0", "1")
 
@@ -170,7 +170,7 @@ def to_mjcf(
 ) -> str:
     """The MJCF text of the biped for contact ``mode`` ("shared", "native" or "off").
 
-    ``contact`` (default: the defaults of :class:`~bipedbench.spec.ContactParams`) is the law
+    ``contact`` (default: the defaults of :class:`~bipedbench.core.spec.ContactParams`) is the law
     the native contact is mapped from; ``hip_pos`` (x, z) is where a fixed hip is welded
     (default: hanging clear of the ground); ``native`` overrides the derived native settings.
     ``portable`` (the ``bipedbench export`` file) writes the slide rows in MuJoCo's standard

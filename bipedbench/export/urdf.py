@@ -1,4 +1,4 @@
-"""URDF export of the biped, generated from a :class:`~bipedbench.spec.BipedSpec`.
+"""URDF export of the biped, generated from a :class:`~bipedbench.core.spec.BipedSpec`.
 
 The tree (x forward, z up, the model moves in the x–z plane)::
 
@@ -10,7 +10,7 @@ The tree (x forward, z up, the model moves in the x–z plane)::
                       └ ankle_i prismatic along the leg axis, + = longer → foot_i
 
 Every joint origin except the ankles sits at the hip, so a joint value is exactly the
-state coordinate of :mod:`bipedbench.state`; the ankle origin is at the neutral foot point
+state coordinate of :mod:`bipedbench.core.state`; the ankle origin is at the neutral foot point
 (``foot_offset`` along the leg) and the foot link's frame is the foot point. Link masses and
 inertias are the spec's (:meth:`BipedSpec.segments`): the thigh and shank carry half the bar
 each with ``half_bar_inertia`` about their own COM (given as ixx = iyy, izz = 0: a thin bar);
@@ -25,9 +25,9 @@ from __future__ import annotations
 
 from xml.sax.saxutils import quoteattr
 
-from bipedbench.spec import BipedSpec
+from bipedbench.core.spec import BipedSpec
 
-#: joint names in the order of the state vector (bipedbench.state.Q_NAMES)
+#: joint names in the order of the state vector (bipedbench.core.state.Q_NAMES)
 JOINT_NAMES = ("root_x", "root_z", "hip0", "hip1", "knee0", "knee1", "ankle0", "ankle1")
 FOOT_LINKS = ("foot0", "foot1")
 

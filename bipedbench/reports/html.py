@@ -364,7 +364,7 @@ def render_stability(stability: dict[str, Any], command: str) -> str:
 
 def write_report(out: Path, rows, payloads, settings, **kw) -> Path:
     """Write ``out/index.html`` atomically and return its path."""
-    from bipedbench.io import atomic_write
+    from bipedbench.core.io import atomic_write
 
     html = render(rows, payloads, settings, **kw)
     path = out / "index.html"

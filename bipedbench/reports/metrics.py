@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bipedbench.core.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 from bipedbench.reports.steps import find_steps, step_table
 from bipedbench.scenarios.recording import Recording
-from bipedbench.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 
 #: headline metric -> the step-table column it is the steady median of
 HEADLINE: dict[str, str] = {

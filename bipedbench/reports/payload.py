@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
+from bipedbench.core.state import ANKLE0, KNEE0, PHI0, X, Z
 from bipedbench.reports.metrics import analyze
 from bipedbench.reports.steps import SECTION_COLUMNS, contact_intervals
 from bipedbench.scenarios.recording import Recording
-from bipedbench.state import ANKLE0, KNEE0, PHI0, X, Z
 
 SERIES_DT = 0.01  #: s, sampling of the overlaid time series
 STICK_DT = 0.02  #: s, sampling of the stick-figure animation

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from bipedbench.core.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 from bipedbench.scenarios.recording import Recording
-from bipedbench.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 
 BOUNCE_GAP_S = 0.05  #: s, contacts of one foot closer than this are one stance
 ORBIT_TOL = 1e-2  #: largest |s − s*| component (m, rad, m/s, rad/s) of a step on its orbit

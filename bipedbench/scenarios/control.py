@@ -1,7 +1,7 @@
 """Step-to-step feedback: the gait's ankle program re-set once per step at the Poincaré section.
 
 The section is the clock at t = k·T_step (mid-stance of the stance leg, see
-:mod:`bipedbench.tuning.stepmap`), where the walker's section state is
+:mod:`bipedbench.analysis.stepmap`), where the walker's section state is
 
     s = (h, φ0, φ1, ẋ, ż, φ̇0, φ̇1)
 
@@ -18,7 +18,7 @@ controller's state is x_k = (s_k − s*, u_{k−1}):
     u_k = −K x_k  (each component clipped to ±limit)
 
 with K from a discrete LQR on the step map's Jacobian about the fixed point s* (see
-:mod:`bipedbench.tuning.control`).
+:mod:`bipedbench.studies.tuning.control`).
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bipedbench.config import num, positive
-from bipedbench.errors import SpecError
+from bipedbench.core.config import num, positive
+from bipedbench.core.errors import SpecError
+from bipedbench.core.spec import BipedSpec, Terrain
+from bipedbench.core.state import PHI0, PHI1, X, Z
 from bipedbench.scenarios.gait import Gait, JointProgram
-from bipedbench.spec import BipedSpec, Terrain
-from bipedbench.state import PHI0, PHI1, X, Z
 
 NS = 7  #: section state size
 NU = 2  #: inputs (Δa_c, Δa_s)
@@ -172,6 +172,8 @@ class SteppedProgram(JointProgram):
             table[k - k0] = u
         params[7:] = len(table), k0
         return np.concatenate([params, table.ravel()])
+
+    kernel_evaluates = __call__  #: see :attr:`JointProgram.kernel_evaluates`
 
     def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         pos, vel = super().arrays(t)

@@ -20,21 +20,20 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from bipedbench.contact import ContactLaw
+from bipedbench.core.contact import RECORD_DT, ContactLaw
+from bipedbench.core.errors import Unsupported
+from bipedbench.core.spec import Terrain
+from bipedbench.core.state import NQ, PHI0, X, Z
 from bipedbench.engines.base import Capability, SimSetup, mode_capability, terrain_unsupported
 from bipedbench.engines.registry import get_engine
-from bipedbench.errors import Unsupported
 from bipedbench.scenarios.control import SteppedProgram, StepToStep, section_dt
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.recording import GrfDetail, Recording, Simulation
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import Terrain
-from bipedbench.state import NQ, PHI0, X, Z
 
 FALL_HIP_HEIGHT = 0.6  #: m, hip distance to the ground line below which the walker fell
 FALL_LEG_ANGLE = 1.2  #: rad, leg angle from vertical beyond which the walker fell
 CHECK_EVERY_S = 0.01  #: s, how often a continuous engine's samples are checked for a fall
-RECORD_DT = 1e-3  #: s, default sampling of a recorded run (the state is checked at each sample)
 CONTACT_THRESHOLD_BW = 0.01  #: a foot is in contact while its normal GRF exceeds this, in BW
 
 
@@ -208,7 +207,7 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     mode it is the engine's force over the step, timed at its middle.
 
     Written for speed (the harness is benchmarked against a bare engine loop,
-    :mod:`bipedbench.bench`): one outer iteration per sample, methods bound once, the law
+    :mod:`bipedbench.app.bench`): one outer iteration per sample, methods bound once, the law
     on plain floats (``ContactLaw.force``, fed by the adapter's optional
     ``foot_state_flat()`` when it has one; ``ContactLaw.feet`` only for the stateful
     touchdown rule), the native GRF summed in floats and stored once per sample, and the

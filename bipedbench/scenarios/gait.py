@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bipedbench.config import num, positive, within
-from bipedbench.spec import BipedSpec, ContactParams, Terrain
-from bipedbench.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
+from bipedbench.core.config import num, positive, within
+from bipedbench.core.spec import BipedSpec, ContactParams, Terrain
+from bipedbench.core.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class Gait:
 class JointProgram:
     """Prescribed knee and ankle slides of both legs as functions of the clock t (s).
 
-    Values are in the order of :data:`bipedbench.state.PRESCRIBED`: knee0, knee1, ankle0,
+    Values are in the order of :data:`bipedbench.core.state.PRESCRIBED`: knee0, knee1, ankle0,
     ankle1 (m), their rates (m/s) and accelerations (m/s²).
     """
 
@@ -73,6 +73,9 @@ class JointProgram:
         g = self.gait
         return np.array([self.omega, g.psi, g.A, self.knee_omega, g.psi_knee, self.knee_amp,
                          g.T_step, 0.0, 0.0])
+
+    #: the call the compiled evaluator reproduces (a subclass that changes the call is not)
+    kernel_evaluates = __call__
 
     def arrays(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities at many times: each (len(t), 4)."""

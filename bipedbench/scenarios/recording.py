@@ -1,6 +1,6 @@
 """What a run records: the sampled trajectory and forces, what the samples miss, provenance.
 
-Units SI, world frame (x forward, z up); the state order of :mod:`bipedbench.state`.
+Units SI, world frame (x forward, z up); the state order of :mod:`bipedbench.core.state`.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ class Recording:
     contact: str
     dt: float  #: s, the sampling interval of the arrays
     t: np.ndarray  #: (n,) s
-    q: np.ndarray  #: (n, NQ) generalized positions, see bipedbench.state
+    q: np.ndarray  #: (n, NQ) generalized positions, see bipedbench.core.state
     qd: np.ndarray  #: (n, NQ) generalized velocities
     grf: np.ndarray  #: (n, 2, 2) ground force on each foot, world (x, z), N
     joint_force: np.ndarray  #: (n, 4) prescribed slide forces, N (NaN if not reported)

@@ -1,8 +1,8 @@
 """Scenarios: a biped, a ground, a contact law, a gait and run settings, loaded from TOML.
 
 A scenario file has top-level ``name``, ``description``, ``duration`` (s) and ``dt`` (s) and
-the tables ``[body]`` (:class:`~bipedbench.spec.BipedSpec`), ``[ground]`` (a terrain of
-:mod:`bipedbench.terrain`: ``slope = α`` for a line, or a registered ``kind``), ``[contact]``,
+the tables ``[body]`` (:class:`~bipedbench.core.spec.BipedSpec`), ``[ground]`` (a terrain of
+:mod:`bipedbench.core.terrain`: ``slope = α`` for a line, or a registered ``kind``), ``[contact]``,
 ``[gait]`` and ``[control]`` (:class:`~bipedbench.scenarios.control.Control`: open loop, or
 step-to-step feedback); every table is optional and defaults to the paper's values. Built-in scenarios
 live in ``bipedbench/scenarios/data/NAME.toml``.
@@ -17,7 +17,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from bipedbench.config import (
+from bipedbench.core.config import (
     build,
     check_value,
     load_toml,
@@ -28,17 +28,17 @@ from bipedbench.config import (
     vector,
     within,
 )
-from bipedbench.errors import NO_VALUE, SpecError
+from bipedbench.core.errors import NO_VALUE, SpecError
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground, Terrain
+from bipedbench.core.state import NQ
 from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
-from bipedbench.spec import BipedSpec, ContactParams, Ground, Terrain
-from bipedbench.state import NQ
 
 
 @dataclass(frozen=True)
 class Initial:
     """An explicit initial state (e.g. a point of a periodic orbit), in the order of
-    :data:`bipedbench.state.Q_NAMES`; empty = the gait's mid-stance initial condition."""
+    :data:`bipedbench.core.state.Q_NAMES`; empty = the gait's mid-stance initial condition."""
 
     q: tuple[float, ...] = vector(NQ, "m, rad: x, z, phi0, phi1, knee0, knee1, ankle0, ankle1")
     qd: tuple[float, ...] = vector(NQ, "their rates")
@@ -197,7 +197,7 @@ def _stored_gait_for(scen: Scenario, engine: str, contact: str) -> tuple[Path | 
     gait for this engine and contact, else this engine's shared-contact gait, else the
     reference's.
     """
-    from bipedbench.tuning.gait_file import gait_path
+    from bipedbench.scenarios.gait_file import gait_path
 
     names = builtin_names()
     order = ([scen.name] if scen.name in names else []) + [n for n in names if n != scen.name]
@@ -225,7 +225,7 @@ def with_tuned_gait(scen: Scenario, engine: str, contact: str, gait: str = "auto
     engine on the same gait, open loop), ``none`` (the scenario's own gait) or the path of a gait TOML
     written by ``bipedbench tune``.
     """
-    from bipedbench.tuning.gait_file import load_gait
+    from bipedbench.scenarios.gait_file import load_gait
 
     if gait == "none":
         return scen

@@ -30,8 +30,8 @@ from typing import ClassVar
 
 import Box2D
 import numpy as np
+from bipedbench.core.state import NQ, X, Z
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
-from bipedbench.state import NQ, X, Z
 
 from bipedbench_box2d.mapping import NATIVE_MAPPING
 

@@ -7,15 +7,15 @@ import pytest
 
 pytest.importorskip("Box2D")
 
-from bipedbench.conformance import HoldProgram, stance_state  # noqa: E402
+from bipedbench.app.conformance import HoldProgram, stance_state  # noqa: E402
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
+from bipedbench.core.state import NQ, PHI0, PRESCRIBED, Z, foot_kinematics  # noqa: E402
 from bipedbench.engines.base import SimSetup  # noqa: E402
 from bipedbench.engines.registry import describe, get_engine  # noqa: E402
 from bipedbench.scenarios.driver import simulate  # noqa: E402
 from bipedbench.scenarios.gait import JointProgram, initial_state  # noqa: E402
+from bipedbench.scenarios.gait_file import engine_gaits_dir, gait_path  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
-from bipedbench.state import NQ, PHI0, PRESCRIBED, Z, foot_kinematics  # noqa: E402
-from bipedbench.tuning.gait_file import engine_gaits_dir, gait_path  # noqa: E402
 
 from bipedbench_box2d.adapter import Box2dEngine  # noqa: E402
 
@@ -48,7 +48,7 @@ def test_the_plugin_ships_its_own_gaits():
 def test_a_borrowed_gait_is_announced(capfd, monkeypatch, tmp_path):
     """Without box2d gaits (an empty gait folder) a level run borrows the reference's and says
     so, once, on stderr and in the scenario (the result row's ``gait_warning``)."""
-    import bipedbench.tuning.gait_file as gait_file
+    import bipedbench.scenarios.gait_file as gait_file
 
     core = gait_file.engine_gaits_dir
     monkeypatch.setattr(gait_file, "engine_gaits_dir", lambda e: tmp_path if e == "box2d" else core(e))

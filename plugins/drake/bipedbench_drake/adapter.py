@@ -62,8 +62,8 @@ from importlib import metadata
 from typing import ClassVar
 
 import numpy as np
+from bipedbench.core.state import NQ, X, Z
 from bipedbench.engines.base import Capability, NativeMapping, SimSetup
-from bipedbench.state import NQ, X, Z
 from pydrake.geometry import (
     AddContactMaterial,
     Box,
@@ -103,7 +103,7 @@ except metadata.PackageNotFoundError:  # a source build of pydrake
 #: them to its near-rigid limit (the stiffest constraint it solves)
 KP = 1e14
 KD = 1e10
-#: our coordinate order (bipedbench.state.Q_NAMES) as Drake joint names
+#: our coordinate order (bipedbench.core.state.Q_NAMES) as Drake joint names
 JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
 SLIDES = ("knee0", "knee1", "ankle0", "ankle1")
 
@@ -359,7 +359,7 @@ class DrakeEngine:
         return x[self._qi], x[self._vi]
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        # bipedbench.state.foot_kinematics on plain floats (the plant's foot frames agree)
+        # bipedbench.core.state.foot_kinematics on plain floats (the plant's foot frames agree)
         x = self.plant.GetPositionsAndVelocities(self._ctx)
         hx, hz, p0, p1, k0, k1, a0, a1 = x[self._qi].tolist()
         xd, zd, pd0, pd1, kd0, kd1, ad0, ad1 = x[self._vi].tolist()

@@ -7,14 +7,14 @@ import pytest
 
 pytest.importorskip("pydrake")
 
-from bipedbench.conformance import HoldProgram, stance_state  # noqa: E402
+from bipedbench.app.conformance import HoldProgram, stance_state  # noqa: E402
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
+from bipedbench.core.state import NQ, PHI0, PRESCRIBED, Z, foot_kinematics  # noqa: E402
 from bipedbench.engines.base import Capability, SimSetup  # noqa: E402
 from bipedbench.engines.registry import describe, get_engine  # noqa: E402
 from bipedbench.scenarios.driver import simulate  # noqa: E402
 from bipedbench.scenarios.gait import JointProgram, initial_state  # noqa: E402
 from bipedbench.scenarios.scenario import load_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
-from bipedbench.state import NQ, PHI0, PRESCRIBED, Z, foot_kinematics  # noqa: E402
 
 from bipedbench_drake.adapter import DrakeEngine  # noqa: E402
 
@@ -139,7 +139,7 @@ def test_native_hunt_crossley_rebounds_with_the_laws_restitution(d):
     Hunt–Crossley contact gives the free mass's closed-form restitution, as the shared law does."""
     from dataclasses import replace
 
-    from bipedbench.contact import hunt_crossley_restitution
+    from bipedbench.core.contact import hunt_crossley_restitution
 
     law = ContactParams(law="hunt-crossley", d=d)
     spec = replace(SPEC, gravity=1e-6)

@@ -31,12 +31,12 @@ from importlib import metadata
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
+from bipedbench.core.spec import ContactParams, Ground
+from bipedbench.core.state import NQ, PRESCRIBED, X, Z, feet_flat
 from bipedbench.engines.base import NativeMapping, SimSetup
 from bipedbench.engines.mujoco import MujocoEngine
 from bipedbench.scenarios.driver import RECORD_DT, Recording
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import ContactParams, Ground
-from bipedbench.state import NQ, PRESCRIBED, X, Z, feet_flat
 
 if TYPE_CHECKING:
     from bipedbench_mjx.model import MjxModel
@@ -140,7 +140,7 @@ class MjxEngine:
         initials: list[tuple[np.ndarray, np.ndarray] | None] | None = None,
         record_dt: float = RECORD_DT, stop_on_fall: bool = True,
     ) -> list[Recording]:
-        """Many scenarios as one vmap-ed rollout (:class:`bipedbench.batching.BatchScenarios`,
+        """Many scenarios as one vmap-ed rollout (:class:`bipedbench.runner.batching.BatchScenarios`,
         :func:`bipedbench_mjx.batch.run_batch_scenarios`)."""
         from bipedbench_mjx.batch import run_batch_scenarios
 

@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from bipedbench.conformance import AGREEMENT_DURATION, _deviation, _level_scenario, _walk, reference_walk
+from bipedbench.app.conformance import AGREEMENT_DURATION, _deviation, _level_scenario, _walk, reference_walk
+from bipedbench.core.state import PHI0, PHI1, X, Z
 from bipedbench.engines.mujoco import MujocoEngine
-from bipedbench.state import PHI0, PHI1, X, Z
 
 from bipedbench_mjx.adapter import MjxEngine
 from bipedbench_mjx.model import to_euler

@@ -5,13 +5,13 @@
 scenarios (members differing in gait, control, duration, start, slope, contact parameters:
 :mod:`bipedbench_mjx.members`). Both return N :class:`~bipedbench.scenarios.driver.Recording`
 of the driver's form (samples, GRF, slide forces, per-window force extremes, located contact
-events, status and reason, feedback log), so :func:`bipedbench.robustness.classify` and every
+events, status and reason, feedback log), so :func:`bipedbench.studies.robustness.classify` and every
 report read them unchanged.
 
 How it differs from the per-run driver:
 
 * the shared law is evaluated in JAX (:mod:`bipedbench_mjx.law`) inside the scan, in float64
-  (the driver evaluates :class:`bipedbench.contact.ContactLaw` in Python: the same equations,
+  (the driver evaluates :class:`bipedbench.core.contact.ContactLaw` in Python: the same equations,
   rounding may differ in the last bits);
 * the engine steps run in chunks of at most :data:`CHUNK` steps, each one jitted call: a
   ``vmap`` over the runs of a ``lax.scan`` over the sample windows of a ``lax.scan`` over the
@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
+from bipedbench.core.spec import Ground
+from bipedbench.core.state import NQ, PHI0, PHI1, X, Z
 from bipedbench.engines.base import SimSetup
 from bipedbench.scenarios.driver import (
     CONTACT_THRESHOLD_BW,
@@ -45,8 +47,6 @@ from bipedbench.scenarios.driver import (
     fall_reason,
 )
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import Ground
-from bipedbench.state import NQ, PHI0, PHI1, X, Z
 
 from bipedbench_mjx.adapter import MjxEngine, compiled, model_key
 from bipedbench_mjx.jaxsetup import jax
@@ -197,7 +197,7 @@ def run_batch_scenarios(
     """``[run("mjx", s, contact, duration=d, stop_on_fall=stop_on_fall, initial=i,
     record_dt=record_dt) for s, d, i in zip(scenarios, durations, initials)]`` as one batched
     rollout (``initials`` None: each scenario's own start). Raises
-    :class:`~bipedbench.errors.Unsupported` for members that cannot share one rollout
+    :class:`~bipedbench.core.errors.Unsupported` for members that cannot share one rollout
     (:mod:`bipedbench_mjx.members`)."""
     wall0 = time.perf_counter()
     n_runs = len(scenarios)

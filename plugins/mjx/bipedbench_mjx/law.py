@@ -1,9 +1,9 @@
-"""The shared contact law of :mod:`bipedbench.contact` in JAX, for the batched rollout's scan.
+"""The shared contact law of :mod:`bipedbench.core.contact` in JAX, for the batched rollout's scan.
 
-The same equations as :meth:`bipedbench.contact.ContactLaw.force` (explicit friction) on both
+The same equations as :meth:`bipedbench.core.contact.ContactLaw.force` (explicit friction) on both
 feet at once: δ = −p·n, v_n = v·n, v_t = v·t, F_n = δ·(k − k_d·v_n) − c·v_n where δ > 0 and
 that is > 0, else 0; F_t = −μ·F_n·tanh(v_t/v_eps); F = F_n·n + F_t·t (N, world frame), with
-(k, c, k_d) from :func:`bipedbench.contact.normal_terms`. The stateful parts of the law (implicit
+(k, c, k_d) from :func:`bipedbench.core.contact.normal_terms`. The stateful parts of the law (implicit
 friction, the ``ahead`` touchdown rule) are not ported: :func:`check_supported` says so.
 """
 
@@ -13,9 +13,9 @@ from collections.abc import Callable
 
 import jax.numpy as jnp
 import numpy as np
-from bipedbench.contact import normal_terms
-from bipedbench.errors import Unsupported
-from bipedbench.spec import ContactParams, Ground
+from bipedbench.core.contact import normal_terms
+from bipedbench.core.errors import Unsupported
+from bipedbench.core.spec import ContactParams, Ground
 
 from bipedbench_mjx.jaxsetup import jax
 
@@ -60,7 +60,7 @@ def make_law(params: ContactParams, ground: Ground) -> Law:
 
 def feet(q: jax.Array, qd: jax.Array, s0: float) -> tuple[jax.Array, jax.Array]:
     """World positions and velocities (2, 2) of both feet from the state (q, qd) in
-    :mod:`bipedbench.state` order (the kinematics of :func:`bipedbench.state.feet_flat`)."""
+    :mod:`bipedbench.core.state` order (the kinematics of :func:`bipedbench.core.state.feet_flat`)."""
     phi, w = q[2:4], qd[2:4]
     s, sd = s0 + q[4:6] + q[6:8], qd[4:6] + qd[6:8]
     sp, cp = jnp.sin(phi), jnp.cos(phi)

@@ -10,7 +10,7 @@ models of all members are built, and every leaf of the device model that differs
 (e.g. ``opt.timestep``, the slide rows' ``eq_solref``) is stacked and vmapped over; the rest is
 shared. What must be equal: the body, the samples' spacing in engine steps, the contact mode
 and the model's structure (array shapes and MJX's static fields); :func:`members` raises
-:class:`~bipedbench.errors.Unsupported` naming what differs.
+:class:`~bipedbench.core.errors.Unsupported` naming what differs.
 """
 
 from __future__ import annotations
@@ -18,20 +18,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from bipedbench.core.errors import Unsupported
+from bipedbench.core.spec import Ground
+from bipedbench.core.state import X
 from bipedbench.engines.base import SimSetup
-from bipedbench.errors import Unsupported
 from bipedbench.scenarios.control import SteppedProgram, StepToStep, section_dt
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import Scenario
-from bipedbench.spec import Ground
-from bipedbench.state import X
 
 from bipedbench_mjx.adapter import compiled, model_key
 from bipedbench_mjx.jaxsetup import jax
 from bipedbench_mjx.law import law_terms
 from bipedbench_mjx.model import MjxModel
 
-Start = tuple[np.ndarray, np.ndarray]  #: (q, qd) in bipedbench.state order
+Start = tuple[np.ndarray, np.ndarray]  #: (q, qd) in bipedbench.core.state order
 
 
 @dataclass

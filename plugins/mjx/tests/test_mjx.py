@@ -14,16 +14,16 @@ import pytest
 
 pytest.importorskip("mujoco.mjx")
 
-from bipedbench.cli import main  # noqa: E402
-from bipedbench.conformance import check_roundtrip, stance_state  # noqa: E402
-from bipedbench.contact import ContactLaw  # noqa: E402
+from bipedbench.app.cli import main  # noqa: E402
+from bipedbench.app.conformance import check_roundtrip, stance_state  # noqa: E402
+from bipedbench.core.contact import ContactLaw  # noqa: E402
+from bipedbench.core.spec import BipedSpec, ContactParams, Ground  # noqa: E402
+from bipedbench.core.state import foot_kinematics  # noqa: E402
 from bipedbench.engines.base import SimSetup  # noqa: E402
 from bipedbench.engines.registry import get_engine  # noqa: E402
-from bipedbench.robustness import OUTCOMES, classify, run_batch_slice  # noqa: E402
 from bipedbench.scenarios.driver import BatchRollout, run  # noqa: E402
 from bipedbench.scenarios.scenario import resolve_scenario  # noqa: E402
-from bipedbench.spec import BipedSpec, ContactParams, Ground  # noqa: E402
-from bipedbench.state import foot_kinematics  # noqa: E402
+from bipedbench.studies.robustness import OUTCOMES, classify, run_batch_slice  # noqa: E402
 
 from bipedbench_mjx.adapter import MjxEngine  # noqa: E402
 from bipedbench_mjx.agreement import measure  # noqa: E402
@@ -46,7 +46,7 @@ def test_engines_json_lists_mjx_with_its_native_mapping(capsys):
 
 def test_state_roundtrip_and_feet():
     """The suite's round trip, and the feet of a double stance (foot_state_flat, the driver's
-    fast path) as bipedbench.state computes them."""
+    fast path) as bipedbench.core.state computes them."""
     assert [r.status for r in check_roundtrip(MjxEngine, "shared")] == ["pass"]
     q, qd = stance_state(SPEC, ContactParams())
     qd[[0, 2, 7]] = 0.3, -0.7, 0.05
@@ -129,6 +129,6 @@ def test_check_engine_mjx_passes_every_supported_check():
     import subprocess
     import sys
 
-    proc = subprocess.run([sys.executable, "-m", "bipedbench.cli", "check-engine", "mjx"],
+    proc = subprocess.run([sys.executable, "-m", "bipedbench.app.cli", "check-engine", "mjx"],
                           capture_output=True, text=True, timeout=1800)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]

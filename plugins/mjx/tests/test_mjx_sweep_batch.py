@@ -22,11 +22,11 @@ import pytest
 
 pytest.importorskip("mujoco.mjx")
 
-from bipedbench.batching import BatchScenarios  # noqa: E402
-from bipedbench.errors import Unsupported  # noqa: E402
+from bipedbench.core.errors import Unsupported  # noqa: E402
+from bipedbench.core.spec import BipedSpec  # noqa: E402
+from bipedbench.runner.batching import BatchScenarios  # noqa: E402
 from bipedbench.scenarios.driver import run  # noqa: E402
-from bipedbench.spec import BipedSpec  # noqa: E402
-from bipedbench.sweeps import (  # noqa: E402
+from bipedbench.studies.sweeps import (  # noqa: E402
     STEP_LENGTH_RECORD_DT,
     _batch_refused,
     _step_length_batch,
@@ -129,7 +129,7 @@ def test_batched_rows_are_the_per_point_rows(scenarios, per_point):
 
 def test_cli_batched_sweep_writes_the_per_point_rows(tmp_path, scenarios, per_point):
     """``bipedbench sweep step-length --engine mjx --batch --points 2``, as a user runs it."""
-    proc = subprocess.run([sys.executable, "-m", "bipedbench.cli", "sweep", "step-length",
+    proc = subprocess.run([sys.executable, "-m", "bipedbench.app.cli", "sweep", "step-length",
                            "--engine", "mjx", "--batch", "--points", "2", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
@@ -140,7 +140,7 @@ def test_cli_batched_sweep_writes_the_per_point_rows(tmp_path, scenarios, per_po
 
 
 def test_cli_batch_without_the_capability_notes_it_and_runs_per_point(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "bipedbench.cli", "sweep", "step-length",
+    proc = subprocess.run([sys.executable, "-m", "bipedbench.app.cli", "sweep", "step-length",
                            "--engine", "reference", "--batch", "--points", "1",
                            "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]

@@ -1,0 +1,2 @@
+"""The application: the command line, the default comparison, benchmarks and the engine
+conformance suite."""

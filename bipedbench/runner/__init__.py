@@ -1,0 +1,1 @@
+"""Running trials: one trial to a result row, its cache, isolated worker processes, batches."""

@@ -1,0 +1,381 @@
+"""The passive compass-gait validation: every engine's periodic gait beside the published one.
+
+:func:`run_compass_validation` (all engines, the stiffness sweep, the period-doubling routes, a
+JSON): its independent :class:`Piece` s (one engine's periodic gait at one stiffness, or its
+period-doubling route, :mod:`bipedbench.studies.validation.compass_doubling`) run in the isolated
+workers of :func:`bipedbench.runner.parallel.run_tasks` and are cached under ``OUT/compass/`` by the
+hash of everything they depend on, each row judged against the published cycle and the spec's
+rigid model (:func:`_judge`) or the published model's doubling slope (:func:`_judge_doubling`).
+:func:`store_cycle_gaits` writes each engine's cycle as the gait file
+``compass-gait-<engine>-shared.toml`` that ``run --gait auto`` starts on. The report section is
+:func:`bipedbench.studies.validation.compass_report.compass_report_section`.
+The rigid model is :mod:`bipedbench.studies.validation.rigid_compass`, the engines' step map and cycle
+finder :mod:`bipedbench.studies.validation.compass_map`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bipedbench.core.spec import spec_hash
+from bipedbench.core.state import PHI0, PHI1, X, Z
+from bipedbench.engines.registry import get_engine
+from bipedbench.scenarios.scenario import Scenario, load_scenario
+from bipedbench.studies.validation.compass_doubling import SETTINGS as DOUBLING_SETTINGS
+from bipedbench.studies.validation.compass_doubling import engine_route, rigid_route
+from bipedbench.studies.validation.compass_map import (
+    FD_STEPS,
+    HORIZON,
+    SECTION,
+    EngineCompassMap,
+    find_engine_cycle,
+    seed_section,
+)
+from bipedbench.studies.validation.rigid_compass import (
+    PUBLISHED,
+    RigidCompass,
+    RigidCycle,
+    period_doubling_slope,
+)
+
+SCENARIO = "compass-gait"
+
+ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
+#: N/m, the stiffness sweep (damping scaled with √k so the damping ratio stays the scenario's)
+SWEEP_K = (1e5, 3e5, 1e6, 3e6, 1e7)
+TOLERANCE = 0.005  #: relative, on step period and impact angle against the published cycle
+POST_TOLERANCE = 0.02  #: relative, on the post-impact leg rates against the spec's rigid model
+#: N/m, the stiffest contact at which dt = 1e-4 holds the engine's shared law on this gait
+#: (measured: beyond it the periodic gait is lost); the sweep stops there
+DT_HOLDS = {"drake": 3e6, "pymunk": 3e6}
+#: relative, on an engine's period-doubling slope against the published rigid model's
+DOUBLING_TOLERANCE = 0.02
+RIGID = "rigid"  #: the engine name of the rigid model's period-doubling piece
+
+
+def scenario_at(k: float, base: Scenario | None = None) -> Scenario:
+    """The compass-gait scenario at stiffness k, damping scaled to keep its damping ratio."""
+    base = base or load_scenario(SCENARIO)
+    c = base.contact.c * math.sqrt(k / base.contact.k)
+    return base.with_overrides({"contact.k": k, "contact.c": c})
+
+
+#: settling iterations of the step map from the rigid model's seed, then chord-Newton steps
+ITERATIONS = (8, 8)
+#: relative cost of one step-map evaluation per engine (measured, 1 = MuJoCo): longest first
+COST = {"reference": 0.7, "drake": 6.0, "pymunk": 3.5, "pybullet": 1.7, "dart": 1.3}
+#: relative cost of a piece per kind (1 = one periodic gait); the rigid model's route is cheap
+KIND_COST = {"doubling": 8.0}
+#: the step map's definition (section, event location), part of every cached piece's key
+MAP_VERSION = 2
+CACHE_DIR = "compass"  #: under the --out folder: one JSON per piece, named by its key
+
+
+@dataclass(frozen=True)
+class Piece:
+    """One independent piece of the validation: one engine's periodic gait and multipliers at
+    one stiffness k (N/m), of kind "cycle" (the scenario's k) or "sweep" (another one), or its
+    period-doubling route at k, kind "doubling" (engine ``RIGID``: the rigid model's)."""
+
+    engine: str
+    k: float
+    kind: str
+
+    def key(self, version: str) -> str:
+        """The hash of everything the piece's result depends on (``version``: the engine's)."""
+        import bipedbench
+
+        solver = {"iterations": ITERATIONS, "horizon": HORIZON, "fd": FD_STEPS, "map": MAP_VERSION}
+        if self.kind == "doubling":
+            solver["doubling"] = DOUBLING_SETTINGS
+        return spec_hash(scenario_at(self.k), self.engine, version, self.kind, solver,
+                         bipedbench.__version__)
+
+    def path(self, out_dir: Path, version: str) -> Path:
+        return out_dir / CACHE_DIR / f"{self.engine}-{self.kind}-k{self.k:.0e}-{self.key(version)}.json"
+
+
+def _task(piece: Piece) -> dict[str, Any]:
+    """One piece, in a worker process: its result row (an engine fault is a row too)."""
+    scen = scenario_at(piece.k)
+    if piece.kind == "doubling":
+        return _doubling_task(piece, scen)
+    s0 = seed_section(RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle(), scen)
+    settle, newton = ITERATIONS
+    try:
+        cyc = find_engine_cycle(piece.engine, scen, s0, settle=settle, newton=newton)
+        row = asdict(cyc)
+        row["status"] = "ok" if cyc.converged else "not converged"
+    except Exception as err:  # noqa: BLE001 - an engine fault is a result
+        row = {"engine": piece.engine, "k": piece.k, "converged": False, "status": "failed",
+               "reason": f"{type(err).__name__}: {err}"}
+    row["c"] = scen.contact.c
+    row["kind"] = piece.kind
+    return row
+
+
+def _doubling_task(piece: Piece, scen: Scenario) -> dict[str, Any]:
+    """A period-doubling piece's row: the rigid model's route, or an engine's at scen."""
+    try:
+        if piece.engine == RIGID:
+            spec = period_doubling_slope(model=lambda a: RigidCompass.from_spec(scen.body, a))[0]
+            row = {"status": "ok", **rigid_route(), "spec_slope_deg": spec}
+        else:
+            row = engine_route(piece.engine, scen)
+    except Exception as err:  # noqa: BLE001 - an engine fault is a result
+        row = {"status": "failed", "reason": f"{type(err).__name__}: {err}"}
+    return {**row, "engine": piece.engine, "k": piece.k, "kind": piece.kind}
+
+
+def _load_piece(path: Path, piece: Piece) -> dict[str, Any] | None:
+    """The cached row of ``piece`` at ``path``, or None to compute it."""
+    from bipedbench.runner.cache import read_json
+
+    row = read_json(path)
+    ok = (isinstance(row, dict) and row.get("engine") == piece.engine and row.get("k") == piece.k
+          and row.get("kind") == piece.kind and isinstance(row.get("status"), str))
+    return row if ok else None
+
+
+def _store_piece(path: Path, row: dict[str, Any]) -> None:
+    """Cache a row (not one that failed of a transient cause); a full disk only warns."""
+    from bipedbench.core.io import atomic_write
+    from bipedbench.runner.cache import transient
+
+    if transient(row):
+        return
+    try:
+        atomic_write(path, lambda p: p.write_text(json.dumps(row, default=float)))
+    except OSError as err:
+        print(f"bipedbench: warning: not cached: {path}: {err.strerror or err}", file=sys.stderr)
+
+
+def run_pieces(pieces: list[Piece], out_dir: Path, versions: dict[str, str], bar: Any,
+               workers: int | None = None, force: bool = False) -> list[dict[str, Any]]:
+    """Each piece's row, from its cache file or computed by the isolated-worker runner (longest
+    first) and cached; in the order of ``pieces``."""
+    from bipedbench.runner.parallel import run_tasks
+
+    rows: list[dict[str, Any] | None] = [None] * len(pieces)
+    paths = [p.path(out_dir, versions[p.engine]) for p in pieces]
+    for i, (piece, path) in enumerate(zip(pieces, paths, strict=True)):
+        rows[i] = None if force else _load_piece(path, piece)
+        if rows[i] is not None:
+            rows[i] = {**rows[i], "cached": True}
+            bar.update()
+    todo = sorted((i for i, r in enumerate(rows) if r is None),
+                  key=lambda i: -COST.get(pieces[i].engine, 1.0) * KIND_COST.get(pieces[i].kind, 1.0))
+    for j, status, value in run_tasks(_task, [(pieces[i],) for i in todo], workers):
+        i = todo[j]
+        if status == "ok":
+            _store_piece(paths[i], value)
+            rows[i] = {**value, "cached": False}
+        else:  # the worker crashed or hung: the fault is the result (not cached)
+            p = pieces[i]
+            rows[i] = {"engine": p.engine, "k": p.k, "kind": p.kind, "converged": False,
+                       "status": status, "reason": value, "cached": False}
+        bar.update()
+    return [r for r in rows if r is not None]
+
+
+def multiplier_gap(row: dict[str, Any], rigid: RigidCycle) -> float | None:
+    """The largest distance between the rigid model's Floquet multipliers and an engine's
+    largest ones (each list ordered by modulus, then imaginary part), or None without them."""
+    ms = [complex(*m) for m in row.get("multipliers") or []]
+    if len(ms) < len(rigid.multipliers):
+        return None
+
+    def order(vs):
+        return sorted(vs, key=lambda v: (-round(abs(v), 9), v.imag))
+
+    ours = order(order(ms)[:len(rigid.multipliers)])
+    return float(max(abs(a - b) for a, b in zip(ours, order(rigid.multipliers), strict=True)))
+
+
+def _judge(row: dict[str, Any], published: RigidCycle, rigid: RigidCycle) -> dict[str, Any]:
+    """``row`` with its differences from the published cycle (period, θ: relative), from the
+    spec's rigid model (post-impact rates: relative; multipliers: absolute) and ``pass``."""
+    for key, ref in (("period", published.period), ("theta", published.theta)):
+        v = row.get(key)
+        row[f"{key}_rel"] = (v / ref - 1) if isinstance(v, float) and math.isfinite(v) else None
+    post = row.get("post_rates") or (math.nan, math.nan)
+    rels = [v / r - 1 for v, r in zip(post, rigid.post[2:], strict=True)]
+    row["post_rates_rel"] = [x if math.isfinite(x) else None for x in rels]
+    row["multiplier_gap"] = multiplier_gap(row, rigid)
+    within = [row.get("period_rel"), row.get("theta_rel")]
+    row["pass"] = (bool(row.get("converged"))
+                   and all(r is not None and abs(r) <= TOLERANCE for r in within)
+                   and all(r is not None and abs(r) <= POST_TOLERANCE for r in row["post_rates_rel"]))
+    return row
+
+
+def _judge_doubling(row: dict[str, Any], rigid_deg: float | None) -> dict[str, Any]:
+    """An engine's period-doubling ``row`` with its slope's difference from the published rigid
+    model's (``slope_rel``, relative) and ``pass``: within ``DOUBLING_TOLERANCE`` and a
+    period-two cycle found beyond it."""
+    deg = row.get("slope_deg")
+    row["slope_rel"] = deg / rigid_deg - 1 if deg is not None and rigid_deg else None
+    row["pass"] = (row.get("status") == "ok" and row["slope_rel"] is not None
+                   and abs(row["slope_rel"]) <= DOUBLING_TOLERANCE
+                   and bool((row.get("period_two") or {}).get("converged")))
+    return row
+
+
+def available_engines(engines=ENGINES) -> list[str]:
+    out = []
+    for name in engines:
+        try:
+            get_engine(name)
+            out.append(name)
+        except Exception:  # noqa: BLE001 - unavailable engines are skipped (and reported)
+            pass
+    return out
+
+
+def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
+                           sweep_k=SWEEP_K, sweep_engines=None, workers: int | None = None,
+                           force: bool = False, progress: bool = True,
+                           doubling: bool = False) -> list[dict[str, Any]]:
+    """The periodic passive gait in every engine at the scenario's stiffness (with
+    multipliers), the stiffness sweep, the rigid model's period-doubling route and (``doubling``)
+    every engine's at the scenario's stiffness; writes ``out_dir/compass.json``;
+    returns the rows. Every piece is cached under ``out_dir/compass/`` by its key; ``force``
+    recomputes them.
+
+    Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k) or "sweep" (up to
+    the engine's ``DT_HOLDS``), judged by :func:`_judge`, and "doubling" (engine ``RIGID``
+    first, then each engine judged by :func:`_judge_doubling`)."""
+    from tqdm.auto import tqdm
+
+    engines = list(engines)
+    usable = available_engines(engines)
+    versions = {RIGID: "model", **{e: get_engine(e).engine_version() for e in usable}}
+    base = load_scenario(SCENARIO)
+    published = RigidCompass.published(base.ground.slope).limit_cycle()
+    rigid_spec = RigidCompass.from_spec(base.body, base.ground.slope).limit_cycle()
+    k0 = base.contact.k
+    swept = usable if sweep_engines is None else [x for x in sweep_engines if x in usable]
+    ks = [k for k in sweep_k if k != k0]
+    out_dir = Path(out_dir)
+    t0 = time.perf_counter()
+    pieces = [Piece(e, k0, "cycle") for e in usable]
+    pieces += [Piece(e, k, "sweep") for e in swept for k in ks if k <= DT_HOLDS.get(e, math.inf)]
+    pieces += [Piece(e, k0, "doubling") for e in (RIGID, *(usable if doubling else ()))]
+    with tqdm(total=len(pieces), desc="validate compass", unit="piece",
+              disable=not progress) as bar:
+        rows = run_pieces(pieces, out_dir, versions, bar, workers, force)
+    route = next((r for r in rows if r["kind"] == "doubling" and r["engine"] == RIGID), {})
+    rows = [_judge(r, published, rigid_spec) if r["kind"] != "doubling"
+            else r if r["engine"] == RIGID else _judge_doubling(r, route.get("slope_deg"))
+            for r in rows]
+    rows += [{"engine": e, "k": k0, "kind": "cycle", "status": "unavailable",
+              "converged": False, "pass": False} for e in engines if e not in usable]
+    out = {
+        "scenario": SCENARIO, "published": PUBLISHED, "published_cycle": published.as_dict(),
+        "rigid_spec_cycle": rigid_spec.as_dict(),
+        "period_doubling": {k: route.get(k) for k in ("slope_deg", "cycle", "spec_slope_deg")},
+        "contact": asdict(base.contact), "dt": base.dt, "tolerance": TOLERANCE,
+        "doubling_tolerance": DOUBLING_TOLERANCE,
+        "rows": rows, "wall_s": time.perf_counter() - t0,
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "compass.json").write_text(json.dumps(out, indent=1, default=float))
+    return rows
+
+
+#: steps of a continuous run from an engine's cycle before a stored gait's start, and the steps
+#: after it whose mean period is the gait's clock: a run's touchdowns fall between the engine's
+#: time steps, so its period is its own (~dt/2 longer than the step map's, measured)
+GAIT_SETTLE, GAIT_AVERAGE = 4, 24
+GAIT_COMMAND = ("bipedbench validate compass --out reports && "
+                "python -m bipedbench.studies.validation.compass reports")
+
+
+def touchdown_times(rec: Any, normal: np.ndarray) -> list[tuple[float, int]]:
+    """(t s, foot) of every sample where a foot's normal force becomes positive, in order."""
+    fn = rec.grf @ normal
+    return sorted((float(rec.t[i]), leg) for leg in (0, 1)
+                  for i in np.nonzero((fn[1:, leg] > 0) & (fn[:-1, leg] <= 0))[0] + 1)
+
+
+def walk_start(engine: str, scen: Scenario, s: np.ndarray, period: float,
+               steps: int = GAIT_SETTLE, average: int = GAIT_AVERAGE
+               ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Where a run on an engine's cycle starts: a continuous run from the cycle's section state
+    s (``period`` s per step), ``steps`` steps in, at mid-swing after a touchdown of leg 1 (a
+    point of the engine's time grid). Returns the run's mean step period over the ``average``
+    steps after it (s) and that (q, qd)."""
+    from bipedbench.scenarios.driver import run
+
+    mp = EngineCompassMap(engine, scen)
+    rec = run(engine, scen, "shared", initial=mp.state(s),
+              duration=(steps + average + 3) * period, stop_on_fall=False, record_dt=scen.dt)
+    tds = touchdown_times(rec, mp.n)
+    start = steps + 1 - steps % 2  # leg 1's touchdowns are the odd ones (t = 0's is not listed)
+    if len(tds) <= start + average:
+        raise RuntimeError(f"{engine} left its compass-gait cycle: {rec.status} {rec.reason}")
+    mean = (tds[start + average][0] - tds[start][0]) / average
+    i = int(np.searchsorted(rec.t, tds[start][0] + 0.5 * mean))
+    return mean, rec.q[i], rec.qd[i]
+
+
+def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None,
+                      steps: tuple[int, int] = (GAIT_SETTLE, GAIT_AVERAGE)) -> dict[str, dict[str, Any]]:
+    """A gait file's tables (``bipedbench tune``'s format) for one engine's cycle row: the
+    scenario's passive gait with T_step = the engine's step period (the clock of the per-step
+    table's section: the legs' lengths do not move), its contact law and ground, and an [orbit]
+    that starts at mid-swing on the cycle (:func:`walk_start` with ``steps``);
+    ``touchdown_section`` is the cycle's section state of :class:`EngineCompassMap`."""
+    scen = scen or scenario_at(row["k"])
+    period, q0, qd0 = walk_start(row["engine"], scen, np.array(row["s"]), row["period"], *steps)
+    nx, nz = scen.ground.normal
+    mult = [complex(*m) for m in row.get("multipliers") or []]
+    orbit = {
+        "engine": row["engine"], "contact": "shared", "dt": scen.dt,
+        "residual": row["residual"], "converged": bool(row["converged"]),
+        "multipliers_re": [m.real for m in mult], "multipliers_im": [m.imag for m in mult],
+        "max_multiplier": row["max_multiplier"], "stable": bool(row["max_multiplier"] < 1),
+        "period_s": period, "theta_rad": row["theta"], "advance_m": row["step_length"],
+        "section_names": ["h", "phi0", "phi1", "xd", "zd", "phi0d", "phi1d"],
+        "section": [float(q0[X] * nx + q0[Z] * nz), *map(float, q0[[PHI0, PHI1]]),
+                    *map(float, qd0[[X, Z, PHI0, PHI1]])],
+        "touchdown_section_names": list(SECTION), "touchdown_section": [float(v) for v in row["s"]],
+        "q0": [float(v) for v in q0], "qd0": [float(v) for v in qd0], "command": GAIT_COMMAND,
+    }
+    return {"gait": {**asdict(scen.gait), "T_step": period}, "contact": asdict(scen.contact),
+            "ground": {"slope": scen.ground.slope}, "orbit": orbit}
+
+
+def store_cycle_gaits(rows: list[dict[str, Any]], folder: Path | None = None,
+                      steps: tuple[int, int] = (GAIT_SETTLE, GAIT_AVERAGE)) -> list[Path]:
+    """Write ``compass-gait-<engine>-shared.toml`` for every converged cycle row at the
+    scenario's stiffness (into the package's gait folder by default; ``steps`` as in
+    :func:`cycle_gait_tables`); returns the paths."""
+    from bipedbench.scenarios.gait_file import gait_toml, gaits_dir
+
+    base = load_scenario(SCENARIO)
+    folder = folder or gaits_dir()
+    paths = []
+    for row in rows:
+        if row.get("kind") != "cycle" or not row.get("converged") or row.get("k") != base.contact.k:
+            continue
+        path = folder / f"{SCENARIO}-{row['engine']}-shared.toml"
+        comments = [f"passive compass-gait cycle: engine {row['engine']}, shared contact "
+                    "(touchdown section; bipedbench.studies.validation.compass)",
+                    f"regenerate: {GAIT_COMMAND}"]
+        path.write_text(gait_toml(cycle_gait_tables(row, base, steps), comments), encoding="utf-8")
+        paths.append(path)
+    return paths
+
+
+if __name__ == "__main__":  # store the cycles of a finished `bipedbench validate compass --out DIR`
+    for written in store_cycle_gaits(json.loads((Path(sys.argv[1]) / "compass.json").read_text())["rows"]):
+        print(f"wrote {written}")
