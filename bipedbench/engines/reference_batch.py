@@ -20,6 +20,7 @@ import numpy as np
 from bipedbench.core.contact import normal_terms
 from bipedbench.core.errors import Unsupported
 from bipedbench.core.spec import BipedSpec, ContactParams, Terrain
+from bipedbench.engines.reference_dynamics import accelerations, leg_loads, leg_terms, segment_terms
 
 if TYPE_CHECKING:
     from bipedbench.scenarios.gait import Gait
@@ -38,9 +39,7 @@ class BatchWalker:
             raise Unsupported(f"the batched walker of tuning needs a straight ground, not "
                               f"{ground.describe()} (a periodic gait repeats on a line)")
         self.spec, self.ground, self.contact = spec, ground, contact
-        (_, self.mt, self.dt0, self.It), (_, self.ms, self.ds0, self.Is), (_, self.mf, self.s0, _) = (
-            spec.segments()
-        )
+        self.body = segment_terms(spec)
         self.M, self.g = spec.total_mass, spec.gravity
         self.k, self.c, self.kd = normal_terms(contact)  # either normal law
         self.mu, self.v_eps = contact.mu, contact.v_eps
@@ -71,17 +70,13 @@ class BatchWalker:
         return (k, kd, kdd), (a, ad, add)
 
     def rhs(self, t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """dy/dt (8, N) and the normal contact force per foot (2, N)."""
+        """dy/dt (8, N) and the normal contact force per foot (2, N): the reference's equations
+        (:func:`~bipedbench.engines.reference_dynamics.accelerations`) with the shared law clamped
+        (F_n ≥ 0 and only while δ > 0), per foot."""
         (k, kd, kdd), (a, ad, add) = self.slides(t)
         x, z, ph, phd = y[0], y[1], y[2:4], y[6:8]
         xd, zd = y[4], y[5]
-        ds, df = self.ds0 + k, self.s0 + k + a
-        dfd, dfdd = kd + ad, kdd + add
-        S1 = self.mt * self.dt0 + self.ms * ds + self.mf * df
-        S2 = self.mt * self.dt0**2 + self.It + self.ms * ds * ds + self.Is + self.mf * df * df
-        P1 = self.ms * kd + self.mf * dfd
-        P2 = self.ms * kdd + self.mf * dfdd
-        Q = self.ms * ds * kd + self.mf * df * dfd
+        ds, df, dfd, dfdd, S1, S2, P1, P2, Q = leg_terms(self.body, k, kd, kdd, a, ad, add)
         s, c = np.sin(ph), np.cos(ph)
         nx, nz = self.nx, self.nz
         px, pz = x + df * s, z - df * c
@@ -94,24 +89,14 @@ class BatchWalker:
         vt = vx * nz - vz * nx
         ft = -self.mu * fn * np.tanh(vt / self.v_eps)
         fx, fz = fn * nx + ft * nz, fn * nz - ft * nx
-        b = -2 * Q * phd - S1 * self.g * s + df * (c * fx + s * fz)
-        cu = P2 - S1 * phd * phd
-        cw = 2 * P1 * phd
-        # u = (s, -c), w = (c, s)
-        r = S1 * S1 / S2
-        q = S1 * b / S2
-        rhs_x = (fx - cu * s - cw * c).sum(0) - (q * c).sum(0)
-        rhs_z = -self.M * self.g + (fz + cu * c - cw * s).sum(0) - (q * s).sum(0)
-        a11 = self.M - (r * c * c).sum(0)
-        a22 = self.M - (r * s * s).sum(0)
-        a12 = -(r * c * s).sum(0)
-        det = a11 * a22 - a12 * a12
-        xdd = (a22 * rhs_x - a12 * rhs_z) / det
-        zdd = (a11 * rhs_z - a12 * rhs_x) / det
-        phdd = (b - S1 * (c * xdd + s * zdd)) / S2
+        b, cu, cw = leg_loads(S1, P1, P2, Q, df, phd, s, c, fx, fz, self.g)
+        # per leg, u = (s, −c), w = (c, s)
+        legs = [(S1[i], S2[i], b[i], c[i], s[i], s[i], -c[i], fx[i], fz[i], cu[i], cw[i])
+                for i in (0, 1)]
+        xdd, zdd, phdd = accelerations(self.M, self.g, legs)
         out = np.empty_like(y)
         out[0:4] = y[4:8]
-        out[4], out[5], out[6:8] = xdd, zdd, phdd
+        out[4], out[5], out[6], out[7] = xdd, zdd, phdd[0], phdd[1]
         return out, fn
 
     def rk4(self, t: np.ndarray, y: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

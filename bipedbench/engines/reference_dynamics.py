@@ -40,6 +40,65 @@ def foot_motion(y, i: int, d: float, dd: float) -> tuple[float, float, float, fl
     return y[0] + d * s, y[1] - d * c, y[4] + dd * s + d * c * phid, y[5] - dd * c + d * s * phid
 
 
+def segment_terms(spec) -> tuple[float, ...]:
+    """(m_t kg, d_t m, I_t kg m², m_s, d_s0, I_s, m_f, s0) of one leg's thigh, shank and foot
+    (mass, distance from the hip with the slides at zero, inertia about its centre): the
+    constants of :func:`leg_terms`."""
+    (_, mt, dt0, It), (_, ms, ds0, Is), (_, mf, s0, _) = spec.segments()
+    return mt, dt0, It, ms, ds0, Is, mf, s0
+
+
+def leg_terms(body: tuple[float, ...], k, kd, kdd, a, ad, add):
+    """One leg's distances and mass sums from its knee slide (k, k̇, k̈) and ankle slide
+    (a, ȧ, ä) (m, m/s, m/s²): (d_s, d_f, ḋ_f, d̈_f, S1, S2, P1, P2, Q) of the module notes.
+    Arithmetic only, so scalars and numpy arrays (many walkers at once) alike."""
+    mt, dt0, It, ms, ds0, Is, mf, s0 = body
+    ds, df = ds0 + k, s0 + k + a
+    dfd, dfdd = kd + ad, kdd + add
+    S1 = mt * dt0 + ms * ds + mf * df
+    S2 = mt * dt0**2 + It + ms * ds * ds + Is + mf * df * df
+    P1 = ms * kd + mf * dfd
+    P2 = ms * kdd + mf * dfdd
+    Q = ms * ds * kd + mf * df * dfd
+    return ds, df, dfd, dfdd, S1, S2, P1, P2, Q
+
+
+def leg_loads(S1, P1, P2, Q, df, phid, s, c, fx, fz, g):
+    """The leg equation's right side b (S1 w·ḧ + S2 φ̈ = b, N m) and the leg's inertial
+    loads on the hip along u and w (cu, cw, N), for sin φ = s, cos φ = c and the foot force
+    (fx, fz) N. Scalars or arrays."""
+    b = -2 * Q * phid - S1 * g * s + df * (c * fx + s * fz)
+    return b, P2 - S1 * phid * phid, 2 * P1 * phid
+
+
+def accelerations(M: float, g: float, legs, fixed_hip: bool = False):
+    """(ẍ, z̈ m/s², [φ̈0, φ̈1] rad/s²) from both legs' (S1, S2, b, w_x, w_z, u_x, u_z, F_x, F_z,
+    …, cu, cw): the translation equation with the legs' equations eliminated (its Schur
+    complement, (M I − Σ S1²/S2 w wᵀ) ḧ = M g + Σ (F − cu u − cw w) − Σ S1 b/S2 w), then each
+    leg's φ̈. Scalars or arrays."""
+    rhs_x, rhs_z = 0.0, -M * g
+    for _, _, _, wx, wz, ux, uz, fx, fz, *_, cu, cw in legs:
+        rhs_x += fx - cu * ux - cw * wx
+        rhs_z += fz - cu * uz - cw * wz
+    if fixed_hip:
+        xdd = zdd = 0.0
+    else:
+        a11 = a22 = M
+        a12 = 0.0
+        for S1, S2, b, wx, wz, *_ in legs:
+            r = S1 * S1 / S2
+            a11 -= r * wx * wx
+            a22 -= r * wz * wz
+            a12 -= r * wx * wz
+            rhs_x -= S1 * b / S2 * wx
+            rhs_z -= S1 * b / S2 * wz
+        det = a11 * a22 - a12 * a12
+        xdd = (a22 * rhs_x - a12 * rhs_z) / det
+        zdd = (a11 * rhs_z - a12 * rhs_x) / det
+    phidd = [(b - S1 * (wx * xdd + wz * zdd)) / S2 for S1, S2, b, wx, wz, *_ in legs]
+    return xdd, zdd, phidd
+
+
 class WalkerDynamics:
     """The body and contact parameters of one :class:`SimSetup`'s walker and its equations."""
 
@@ -48,9 +107,8 @@ class WalkerDynamics:
         self.fixed_hip = setup.fixed_hip
         self.M = spec.total_mass
         self.g = spec.gravity
-        (_, self.mt, self.dt0, self.It), (_, self.ms, self.ds0, self.Is), (_, self.mf, self.s0, _) = (
-            spec.segments()
-        )
+        self.body = segment_terms(spec)
+        self.ms, self.mf, self.s0 = self.body[3], self.body[6], self.body[7]
         p = setup.contact
         self.k, self.c, self.kd = normal_terms(p)
         self.mu, self.v_eps = p.mu, p.v_eps
@@ -73,50 +131,18 @@ class WalkerDynamics:
     def accel(self, t: float, y, slides: Slides, modes):
         """Accelerations (ẍ, z̈, φ̈0, φ̈1), contact forces and per-leg slide data."""
         sp4, sv4, sa4 = slides(t)
-        M, g = self.M, self.g
-        rhs_x, rhs_z = 0.0, -M * g
         legs = []
         for i in (0, 1):
             k, kd, kdd = sp4[i], sv4[i], sa4[i]
-            a, ad, add = sp4[2 + i], sv4[2 + i], sa4[2 + i]
-            ds, df = self.ds0 + k, self.s0 + k + a
-            dfd, dfdd = kd + ad, kdd + add
-            S1 = self.mt * self.dt0 + self.ms * ds + self.mf * df
-            S2 = (self.mt * self.dt0**2 + self.It + self.ms * ds * ds + self.Is
-                  + self.mf * df * df)
-            P1 = self.ms * kd + self.mf * dfd
-            P2 = self.ms * kdd + self.mf * dfdd
-            Q = self.ms * ds * kd + self.mf * df * dfd
+            ds, df, dfd, dfdd, S1, S2, P1, P2, Q = leg_terms(
+                self.body, k, kd, kdd, sp4[2 + i], sv4[2 + i], sa4[2 + i])
             phi, phid = y[2 + i], y[6 + i]
             s, c = math.sin(phi), math.cos(phi)
             fx, fz = self.contact(i, y, df, dfd, modes[i] == IN_CONTACT)
-            # leg equation: S1 w·ḧ + S2 φ̈ = b
-            b = -2 * Q * phid - S1 * g * s + df * (c * fx + s * fz)
-            # translation: subtract known leg terms
-            ux, uz = s, -c
-            wx, wz = c, s
-            cu = P2 - S1 * phid * phid
-            cw = 2 * P1 * phid
-            rhs_x += fx - cu * ux - cw * wx
-            rhs_z += fz - cu * uz - cw * wz
-            legs.append((S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid))
-        if self.fixed_hip:
-            xdd = zdd = 0.0
-        else:
-            # Schur complement: (M I − Σ S1²/S2 w wᵀ) ḧ = rhs − Σ S1 b/S2 w
-            a11 = a22 = M
-            a12 = 0.0
-            for S1, S2, b, wx, wz, *_ in legs:
-                r = S1 * S1 / S2
-                a11 -= r * wx * wx
-                a22 -= r * wz * wz
-                a12 -= r * wx * wz
-                rhs_x -= S1 * b / S2 * wx
-                rhs_z -= S1 * b / S2 * wz
-            det = a11 * a22 - a12 * a12
-            xdd = (a22 * rhs_x - a12 * rhs_z) / det
-            zdd = (a11 * rhs_z - a12 * rhs_x) / det
-        phidd = [(b - S1 * (wx * xdd + wz * zdd)) / S2 for S1, S2, b, wx, wz, *_ in legs]
+            b, cu, cw = leg_loads(S1, P1, P2, Q, df, phid, s, c, fx, fz, self.g)
+            # u = (s, −c), w = (c, s)
+            legs.append((S1, S2, b, c, s, s, -c, fx, fz, ds, df, dfdd, kdd, phid, cu, cw))
+        xdd, zdd, phidd = accelerations(self.M, self.g, legs, self.fixed_hip)
         return xdd, zdd, phidd, legs
 
     def rhs(self, slides: Slides, modes):
@@ -165,7 +191,7 @@ class WalkerDynamics:
             xdd, zdd, phidd, legs = self.accel(t, y, slides,
                                                 [IN_CONTACT if m else ARMED for m in modes_at[r]])
             for i in (0, 1):
-                S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid = legs[i]
+                S1, S2, b, wx, wz, ux, uz, fx, fz, ds, df, dfdd, kdd, phid, *_ = legs[i]
                 grf[r, i] = fx, fz
                 hu = xdd * ux + zdd * uz  # ḧ·u
                 gu = g * uz  # −g_vec·u = −(0, −g)·u = g·u_z

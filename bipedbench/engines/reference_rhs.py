@@ -27,8 +27,8 @@ def physics(engine) -> np.ndarray:
     """The body, contact and ground parameters of a WalkerDynamics, in the order of the P*
     indices."""
     e = engine
-    return np.array([e.M, e.g, e.mt, e.dt0, e.It, e.ms, e.ds0, e.Is, e.mf, e.s0, e.k, e.c, e.kd,
-                     e.mu, e.v_eps, e.nx, e.nz, *e.terrain_table], dtype=float)
+    return np.array([e.M, e.g, *e.body, e.k, e.c, e.kd, e.mu, e.v_eps, e.nx, e.nz,
+                     *e.terrain_table], dtype=float)
 
 
 @njit(cache=True)
