@@ -6,7 +6,7 @@
 Each slice runs every cell afresh (the cache is bypassed) through the same
 ``bipedbench.runner.parallel.run_tasks`` that ``bipedbench stability`` uses, one after the other in one
 process; the cluster's start-up is timed apart from its slice. Prints the three wall times side
-by side with each one's speed-up over 1 worker (the issue's targets: a 21 × 21 slice within
+by side with each one's speed-up over 1 worker (the targets: a 21 × 21 slice within
 5 min on this 2-core machine, ≥ 1.8× on 2 workers).
 """
 

@@ -1,4 +1,4 @@
-"""The tuner's stability search (issue 13, item 1): best max |Floquet multiplier| per engine and mode.
+"""The tuner's stability search: best max |Floquet multiplier| per engine and mode.
 
     python benchmarks/bench_stability_search.py [--engines mujoco,reference] [--scenario level]
                                                 [--contact shared,native] [--budget 12]

@@ -5,7 +5,7 @@
 
 The 1-worker and N-worker sweeps run interleaved in one process (best of ``--reps`` each),
 through the same ``bipedbench.runner.parallel.run_tasks`` that ``compare`` uses; prints both wall
-times and the speed-up (the issue's target: ≥ 1.8 with 2 workers on a 2-core machine).
+times and the speed-up (the target: ≥ 1.8 with 2 workers on a 2-core machine).
 """
 
 from __future__ import annotations

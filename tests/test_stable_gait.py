@@ -1,4 +1,4 @@
-"""The stable level orbit found beyond the paper (benchmarks/stability_search.py)."""
+"""The stable level orbit found beyond the paper (scripts/stability_search.py)."""
 
 import numpy as np
 import pytest
@@ -12,7 +12,8 @@ PATH = gaits_dir() / "stable-level-reference-shared.toml"
 
 
 def test_stored_orbit_is_stable():
-    _, orbit = load_gait(PATH, load_scenario("level"))
+    scen, orbit = load_gait(PATH)  # the file names its scenario: its name is not one
+    assert scen.name == "level" and orbit["scenario"] == "level"
     mult = np.hypot(orbit["multipliers_re"], orbit["multipliers_im"])
     assert orbit["residual"] < 1e-8 and mult.max() < 1.0
 

@@ -11,7 +11,7 @@ A gait file is ``<scenario>-<engine>-<contact>.toml`` in the engine's gait folde
     [ground]    slope
     [orbit]     residual, multipliers_re, multipliers_im, max_multiplier, stable,
                 steps_before_fall, steps_walked, push_steps (push m/s -> steps), section
-                (7, named by section_names), q0, qd0 (full state at t = 0), engine, dt,
+                (7, named by section_names), q0, qd0 (full state at t = 0), scenario, engine, dt,
                 contact, advance_m, theta_td_rad (θ at the other foot's touchdown, when
                 measured), free and imposed (name -> {target, achieved}; with imposed
                 conditions), command, ...
@@ -92,7 +92,8 @@ def scenario_of(path: str | Path) -> str:
 
 
 def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scenario, dict]:
-    """A stored gait file applied to ``scenario`` (default: the file's scenario by name).
+    """A stored gait file applied to ``scenario`` (default: the scenario its ``[orbit]`` names,
+    else the one its file name begins with).
 
     Returns (scenario with [gait], [contact], [ground] and [control] applied, the [orbit] table).
     The file's [ground] is a line; a scenario on another terrain keeps its own ground (the
@@ -107,7 +108,7 @@ def load_gait(path: str | Path, scenario: Scenario | None = None) -> tuple[Scena
     path = Path(path)
     data = read_gait_file(path)
     if scenario is None:
-        scenario = load_scenario(scenario_of(path))
+        scenario = load_scenario(data.get("orbit", {}).get("scenario") or scenario_of(path))
     contact = data.get("contact", {})
     try:
         scen = replace(scenario, gait=build(Gait, data["gait"], "gait"),

@@ -46,7 +46,7 @@ def write_gait(res: TuneResult, path: str | Path) -> Path:
     mp = StepMap(res.engine, sc, res.contact)
     q0, qd0 = mp.state(o.s) if res.initial is None else res.initial
     orbit = {
-        "engine": res.engine, "contact": res.contact, "dt": res.dt,
+        "scenario": sc.name, "engine": res.engine, "contact": res.contact, "dt": res.dt,
         "residual": o.residual, "converged": o.converged,
         "multipliers_re": [float(m.real) for m in o.multipliers],
         "multipliers_im": [float(m.imag) for m in o.multipliers],

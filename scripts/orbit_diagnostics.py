@@ -1,16 +1,16 @@
-"""Diagnostics behind the issue-4 notes: why a walk leaves its orbit, noise floors, stable-orbit searches.
+"""Diagnostics of the stored orbits: why a walk leaves its orbit, noise floors, stable-orbit searches.
 
-    python benchmarks/orbit_diagnostics.py walk ENGINE CONTACT [SCENARIO]
+    python scripts/orbit_diagnostics.py walk ENGINE CONTACT [SCENARIO]
         the continuous walk from a stored orbit against the orbit, step by step (how the
         slide-lag start error of 3e-7 at step 2 was found; PyBullet native still shows 2e-5)
-    python benchmarks/orbit_diagnostics.py noise ENGINE [SCENARIO]
+    python scripts/orbit_diagnostics.py noise ENGINE [SCENARIO]
         spread of the next step's stance rate over 8 random starts at 1e-9, 1e-7, 1e-5 m/s
         around the stored native orbit (DART ~3e-4 rad/s, pymunk ~1.5e-3 whatever the size:
         a noise floor; MuJoCo scales with the perturbation)
-    python benchmarks/orbit_diagnostics.py veps V [ENGINE ...]
+    python scripts/orbit_diagnostics.py veps V [ENGINE ...]
         the stable reference orbit (c = 1.7e4) re-solved at v_eps = V with T_step free, then
         in each ENGINE (shared contact, T_step free); largest |λ| of each
-    python benchmarks/orbit_diagnostics.py native-path ENGINE N C1 T1
+    python scripts/orbit_diagnostics.py native-path ENGINE N C1 T1
         ENGINE's native level orbit continued in N steps along (c, T_step) from the stored one
         to (C1, T1), e.g. ``mujoco 10 17000 1.0356``
 """

@@ -1,4 +1,4 @@
-"""Search for a stable periodic orbit of the level gait (issue 4, beyond the paper).
+"""Search for a stable periodic orbit of the level gait (beyond the paper).
 
 Continues the tuned level orbit of the reference (bipedbench/scenarios/data/gaits/
 level-reference-shared.toml) in the shared law's damping c, re-solving the orbit by
@@ -10,7 +10,7 @@ multipliers; then walks 120 s from the last orbit in mujoco and the reference. M
     c = 1.5e4  residual 2.9e-11  max|λ| 0.68  (stable)
     c = 1.7e4  residual 3.6e-13  max|λ| 0.64  (stable): the reference walks 116 steps in 120 s
 
-Run: python benchmarks/stability_search.py  (about 10 minutes on 2 cores); writes stable.json.
+Run: python scripts/stability_search.py  (about 10 minutes on 2 cores); writes stable.json.
 """
 import json
 import time

@@ -1,7 +1,7 @@
 """The reference's level orbit continued in θ at touchdown, T_step held, A free: its largest
 |Floquet multiplier| against θ (the paper's claim: the most stable walk has θ = 0.32 rad).
 
-    python benchmarks/theta_stability_scan.py [GAIT_FILE] [--out FILE.json]
+    python scripts/theta_stability_scan.py [GAIT_FILE] [--out FILE.json]
 
 GAIT_FILE (default: the stored paper orbit, θ 0.32 rad, T_step 1.035 s) is continued in steps of
 0.01 rad up to 0.40 and down until the solve fails (a change of the contact sequence). Each point
