@@ -48,8 +48,8 @@ def test_write_gait_reads_back_what_it_wrote(level_orbit, tmp_path):
                                        f"# regenerate: {orbit['command']}\n\n[gait]\n")
     scen2, orbit2 = load_gait(path)
     assert scen2 == replace(scen, control=Control())  # a re-tuned orbit needs its own feedback
-    assert orbit2 == {**orbit, "scenario": "level", "steps_before_fall": -1, "max_multiplier": o.max_multiplier,
-                      "stable": o.stable}
+    assert orbit2 == {**orbit, "scenario": "level", "steps_before_fall": -1,
+                      "max_multiplier": o.max_multiplier, "stable": o.stable}
     # numpy to Python, a non-finite float as a string (as the hand-written writer did)
     assert gait_toml({"orbit": {"x": math.nan, "n": np.int64(3)}}) == '[orbit]\nx = "nan"\nn = 3\n'
 

@@ -43,6 +43,8 @@ import numpy as np
 
 from bipedbench.core.spec import Terrain
 from bipedbench.core.state import ANKLE0, KNEE0, NQ, PHI0, PHI1, X, Z
+from bipedbench.engines.base import Capability
+from bipedbench.engines.registry import has_capability
 from bipedbench.scenarios.control import Control, SteppedProgram, section_state, swap
 from bipedbench.scenarios.driver import FALL_HIP_HEIGHT, FALL_LEG_ANGLE, fall_reason
 from bipedbench.scenarios.gait import Gait, JointProgram
@@ -100,8 +102,8 @@ class StepMap:
         self.touchdown = touchdown
         self.T = g.T_step
         base_dt = scenario.dt if dt is None else dt
-        if engine == "reference":
-            self.dt = self.T / REFERENCE_SAMPLES
+        if engine != "batch" and has_capability(engine, Capability.CONTINUOUS):
+            self.dt = self.T / REFERENCE_SAMPLES  # sampled only: no time grid
         else:
             self.dt = self.T / max(1, round(self.T / base_dt))
         self.program = JointProgram(g, scenario.body, scenario.ground)

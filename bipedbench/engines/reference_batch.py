@@ -40,6 +40,7 @@ class BatchWalker:
                               f"{ground.describe()} (a periodic gait repeats on a line)")
         self.spec, self.ground, self.contact = spec, ground, contact
         self.body = segment_terms(spec)
+        self.s0 = self.body[7]  #: m, the foot's distance from the hip with the slides at zero
         self.M, self.g = spec.total_mass, spec.gravity
         self.k, self.c, self.kd = normal_terms(contact)  # either normal law
         self.mu, self.v_eps = contact.mu, contact.v_eps

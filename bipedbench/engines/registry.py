@@ -215,6 +215,12 @@ def get_engine(name: str) -> type:
     return get_entry(name).load()
 
 
+def has_capability(name: str, capability: str) -> bool:
+    """Whether engine ``name``'s adapter declares ``capability`` (a
+    :class:`~bipedbench.engines.base.Capability` string)."""
+    return capability in get_engine(name).capabilities
+
+
 def describe(name: str) -> dict[str, Any]:
     """Availability, version, capabilities and native-contact mapping of one engine."""
     entry = get_entry(name)

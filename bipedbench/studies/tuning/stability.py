@@ -26,6 +26,8 @@ from scipy.optimize import minimize
 
 from bipedbench.analysis.orbit import Orbit, solve_orbit
 from bipedbench.analysis.stepmap import NS, SECTION_NAMES, StepMap, mid_stance_section
+from bipedbench.engines.base import Capability
+from bipedbench.engines.registry import has_capability
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.gait_file import gait_toml
 from bipedbench.scenarios.scenario import Initial, Scenario
@@ -154,7 +156,8 @@ def stability_search(engine: str, scenario: Scenario, contact: str = "shared",
         mp = StepMap(engine, replace(scenario, gait=replace(scenario.gait, **p)), contact)
         s_warm = s_start if not converged else \
             min(converged, key=lambda c: float(np.linalg.norm((c[0] - x) / scale)))[1]
-        if engine not in ("reference", "batch"):  # slides where the walk has them (as tune's)
+        if engine != "batch" and not has_capability(engine, Capability.CONTINUOUS):
+            # a stepped engine's slides where the walk has them (as tune's)
             mp.calibrate_slides(s_warm)
         o = solve_orbit(mp, s_warm, tol=1e-9, max_iter=8, workers=workers)
         ok = o.residual < CONVERGED

@@ -40,6 +40,8 @@ from tqdm import tqdm
 from bipedbench.analysis.orbit import Orbit, check_imposed, residual_batch, solve_orbit
 from bipedbench.analysis.stepmap import StepMap, mid_stance_section
 from bipedbench.core.state import PHI1
+from bipedbench.engines.base import Capability
+from bipedbench.engines.registry import has_capability
 from bipedbench.scenarios.control import Control
 from bipedbench.scenarios.gait import Gait
 from bipedbench.scenarios.gait_file import gait_path, load_gait
@@ -64,8 +66,6 @@ def step_map_resolution(engine: str) -> float:
     optional ``step_map_resolution``, e.g. float32 rounding noise; 0: smooth to float64)."""
     from bipedbench.engines.registry import get_engine
 
-    if engine == "reference":
-        return 0.0
     return float(getattr(get_engine(engine), "step_map_resolution", 0.0))
 
 
@@ -231,7 +231,8 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
     # an engine whose step map is noisy below some level (float32) gets differences and a
     # tolerance above it
     resolution = step_map_resolution(engine)
-    h = 1e-6 if engine == "reference" else max(1e-8, 100.0 * resolution)
+    stepped = not has_capability(engine, Capability.CONTINUOUS)  #: on a time grid, slides lag
+    h = max(1e-8, 100.0 * resolution) if stepped else 1e-6
     tol = max(tol, 10.0 * resolution)
     final = None
     n0 = max(1, round(scenario.gait.T_step / scenario.dt))
@@ -246,17 +247,16 @@ def tune(engine: str, scenario: Scenario, contact: str = "shared",
             f"{o.residual:.1e}, " + ", ".join(f"{k} {getattr(o.gait, k) - getattr(orbit.gait, k):+.3e}"
                                               for k in engine_free))
         final = o
-    for k in ((0, 1, 2, -1, 3, -2, 5, 7) if engine != "reference" else (0,)) \
-            if final is None else ():
-        dt_k = scenario.gait.T_step / (n0 + k) if engine != "reference" else None
+    for k in ((0, 1, 2, -1, 3, -2, 5, 7) if stepped else (0,)) if final is None else ():
+        dt_k = scenario.gait.T_step / (n0 + k) if stepped else None
         mp_k = StepMap(engine, scenario, contact, dt=dt_k)
         s_start = orbit.s if final is None else final.s
-        if engine != "reference":  # slides started where the walk has them (StepMap notes)
+        if stepped:  # slides started where the walk has them (StepMap notes)
             mp_k.calibrate_slides(s_start)
         desc = f"{engine}, dt = T_step/{n0 + k}" if dt_k else engine
         o = shoot(mp_k, s_start, desc, free=(), tol=tol,
                   max_iter=max_iter, h=h)
-        if engine != "reference":
+        if stepped:
             say(f"{engine}: dt = T_step/{n0 + k}: residual {o.residual:.1e}")
         if final is None or o.residual < final.residual:
             final, mp = o, mp_k
