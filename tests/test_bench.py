@@ -53,6 +53,7 @@ def test_bench_json_prints_the_fields(capsys):
         assert mj["status"] == "walking"
 
 
+@pytest.mark.slow  # a short bench of every engine
 def test_bench_table_says_n_a(capsys):
     assert main(["bench", "--engines", "reference", "--contact", "shared", "--steps", "200",
                  "--reps", "1"]) == 0

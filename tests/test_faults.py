@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from bipedbench.app.compare import compare
 
@@ -23,6 +24,7 @@ def _wide(out: Path) -> pd.DataFrame:
     return pd.read_csv(out / "results.csv")
 
 
+@pytest.mark.slow  # a hang runs into its 8 s timeout
 def test_faulty_engines_are_reported_and_cost_nothing_else(tmp_path):
     with_faults, without = tmp_path / "with", tmp_path / "without"
     engines = ",".join(["reference", *FAULTY])

@@ -36,6 +36,7 @@ def test_steps_to_recover():
     assert steps_to_recover([]) is None
 
 
+@pytest.mark.slow  # a push bisection of a few 15 s walks
 def test_push_bisection_cli_and_cache(tmp_path, capsys):
     """A finite positive recoverable push each way, with its impulse; a second call recomputes
     nothing."""
