@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from bipedbench.core.errors import Unsupported
-from bipedbench.engines.base import Capability, SimSetup, mode_capability
+from bipedbench.engines.base import BareLoop, Capability, SimSetup, mode_capability
 from bipedbench.engines.registry import describe, entries, get_engine
 from bipedbench.scenarios.driver import RECORD_DT, simulate
 from bipedbench.scenarios.gait import JointProgram, initial_state
@@ -129,7 +129,7 @@ def bench_engines(
             row["record_every"] = p.every
             if Capability.CONTINUOUS in cls.capabilities:
                 row["note"] = "continuous solver: steps = simulated time / dt; no bare loop"
-            elif not hasattr(cls, "bare_loop"):
+            elif not issubclass(cls, BareLoop):
                 row["note"] = "no bare_loop: bare n/a"
             cases.append((row, p))
     best: dict[int, dict[str, float]] = {}
@@ -148,7 +148,7 @@ def bench_engines(
                 continue
             row["status"] = status
             b["harness"], b["harness_cpu"] = min(b["harness"], wall), min(b["harness_cpu"], cpu)
-            if hasattr(p.cls, "bare_loop") and Capability.CONTINUOUS not in p.cls.capabilities:
+            if issubclass(p.cls, BareLoop) and Capability.CONTINUOUS not in p.cls.capabilities:
                 try:
                     wall, cpu = time_bare(p, steps)
                 except Unsupported as err:

@@ -46,6 +46,10 @@ Optional methods (the driver and the benchmark use them when present; "n/a" othe
   after it is bit-identical to the driver's sample at that step); the floor that
   ``bipedbench bench`` measures the harness against.
 
+:class:`AdapterBase` holds the defaults: the optional class attributes at their defaults,
+``foot_state()`` built from ``foot_state_flat()``, and a ``close()`` that releases nothing. An
+adapter may inherit it or define everything itself; the driver needs only the methods above.
+
 With ``SimSetup.fixed_hip`` the hip stays where ``set_state`` put it and its velocity is zero
 whatever ``qd`` said (adapters may reject a non-zero hip velocity).
 
@@ -150,3 +154,43 @@ class EngineAdapter(Protocol):
     def joint_forces(self) -> np.ndarray: ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class FlatFeet(Protocol):
+    """An adapter with the optional ``foot_state_flat()`` (the driver's fast path)."""
+
+    def foot_state_flat(self) -> tuple[float, ...]: ...
+
+
+@runtime_checkable
+class BareLoop(Protocol):
+    """An adapter with the optional ``bare_loop()`` (the floor ``bipedbench bench`` measures)."""
+
+    def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None: ...
+
+
+@runtime_checkable
+class ContactSwitches(Protocol):
+    """A continuous engine that reports its contact events and the force peaks after
+    touchdowns: (t s, foot, "on" | "off" | "peak", (F_x, F_z) N) each."""
+
+    def contact_switches(self) -> list[tuple[float, int, str, tuple[float, float]]]: ...
+
+
+class AdapterBase:
+    """Defaults an adapter inherits (see the module docstring): the optional class attributes,
+    ``foot_state()`` from the adapter's ``foot_state_flat()`` and an empty ``close()``. An
+    adapter whose feet are not read as 8 floats overrides ``foot_state()`` instead."""
+
+    native_mapping: ClassVar[tuple[NativeMapping, ...]] = ()
+    foot_state_lag: ClassVar[float] = 0.0  #: steps after a step's start that foot_state() is at
+    step_map_resolution: ClassVar[float] = 0.0  #: smallest section change the step map resolves
+
+    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both feet's world positions (2, 2) m and velocities (2, 2) m/s (row = foot)."""
+        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # type: ignore[attr-defined]
+        return out[0], out[1]
+
+    def close(self) -> None:
+        """Release the engine's resources (nothing here)."""

@@ -49,7 +49,7 @@ import dartpy
 import numpy as np
 
 from bipedbench.core.state import NQ, feet_flat
-from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 
 #: kg m², the moment given to point masses (torso, foot): DART warns on zero moments
 POINT_INERTIA = 1e-6
@@ -65,7 +65,7 @@ def _rot_z(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
-class DartEngine:
+class DartEngine(AdapterBase):
     """The biped in DART."""
 
     name = "dart"
@@ -262,10 +262,6 @@ class DartEngine:
             self._q = self._skel.getPositions()
             self._qd = self._skel.getVelocities()
         return self._q, self._qd  # type: ignore[return-value]
-
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
-        return out[0], out[1]
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""

@@ -44,8 +44,8 @@ import mujoco
 import numpy as np
 
 from bipedbench.core.errors import Unsupported
-from bipedbench.core.state import NQ, X, Z, feet_flat
-from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.core.state import NQ, Q_NAMES, X, Z, feet_flat
+from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 from bipedbench.export.mjcf import (
     CONTACT_IMPEDANCE,
     SLIDES,
@@ -55,11 +55,8 @@ from bipedbench.export.mjcf import (
     to_mjcf,
 )
 
-#: MuJoCo joint names in the order of bipedbench.core.state.Q_NAMES
-JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
 
-
-class MujocoEngine:
+class MujocoEngine(AdapterBase):
     """The biped in MuJoCo; see the module docstring for every mapping."""
 
     name: ClassVar[str] = "mujoco"
@@ -157,8 +154,8 @@ class MujocoEngine:
 
         first = 2 if self._fixed else 0
         self._first = first
-        self._qadr = np.array([m.jnt_qposadr[jid(n)] for n in JOINTS[first:]], dtype=np.intp)
-        self._vadr = np.array([m.jnt_dofadr[jid(n)] for n in JOINTS[first:]], dtype=np.intp)
+        self._qadr = np.array([m.jnt_qposadr[jid(n)] for n in Q_NAMES[first:]], dtype=np.intp)
+        self._vadr = np.array([m.jnt_dofadr[jid(n)] for n in Q_NAMES[first:]], dtype=np.intp)
         layout = [2, 5, 3, 6, 4, 7] if not self._fixed else [0, 3, 1, 4, 2, 5]
         layout = ([0, 1] + layout) if not self._fixed else layout
         if self._qadr.tolist() != layout or self._vadr.tolist() != layout:
@@ -226,10 +223,6 @@ class MujocoEngine:
             qd[2:] = d.qvel[self._vadr]
             return q, qd
         return d.qpos[self._qadr], d.qvel[self._vadr]
-
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
-        return out[0], out[1]
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""

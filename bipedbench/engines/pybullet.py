@@ -55,7 +55,7 @@ from importlib import metadata
 import numpy as np
 
 from bipedbench.core.state import feet_flat
-from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 from bipedbench.export.urdf import FOOT_LINKS, JOINT_NAMES, to_urdf
 
 
@@ -97,7 +97,7 @@ _RIGID = 1.0e30
 _MAX_JOINT_VELOCITY = 1.0e6
 
 
-class PybulletEngine:
+class PybulletEngine(AdapterBase):
     """The biped in PyBullet; see the module docstring for every mapping."""
 
     name = "pybullet"
@@ -241,10 +241,6 @@ class PybulletEngine:
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
         st = self._read()
         return np.array([s[0] for s in st]), np.array([s[1] for s in st])
-
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
-        return out[0], out[1]
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""

@@ -55,7 +55,7 @@ import pymunk
 from pymunk._chipmunk_cffi import lib
 
 from bipedbench.core.state import NQ
-from bipedbench.engines.base import Capability, SimSetup
+from bipedbench.engines.base import AdapterBase, Capability, SimSetup
 from bipedbench.engines.pymunk_model import (
     FOOT,
     NATIVE_MAPPING,
@@ -71,7 +71,7 @@ from bipedbench.engines.pymunk_model import (
 )
 
 
-class PymunkEngine:
+class PymunkEngine(AdapterBase):
     """The biped in pymunk; see the module docstring for every mapping."""
 
     name = "pymunk"
@@ -210,19 +210,15 @@ class PymunkEngine:
             q[6 + i], qd[6 + i] = s - s0 - kn, sd - kd
         return np.array(q), np.array(qd)
 
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        """The feet as the next step's force will find them (see the module docstring).
+    def foot_state_flat(self) -> tuple[float, ...]:
+        """The feet as the next step's force will find them, as 8 plain floats (p0x, p0z, p1x,
+        p1z, v0x, v0z, v1x, v1z; see the module docstring).
 
         pymunk applies a force in the kick at the END of the step, when each foot is at
         x + w·dt, already fixed by its stored velocity w = v(t + dt/2); so that position and
         that velocity are returned, and the shared law is evaluated where it acts. Right
         after :meth:`set_state` (the first step's half-kick acts at x0): the given state.
         """
-        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)  # one allocation for both
-        return out[0], out[1]
-
-    def foot_state_flat(self) -> tuple[float, ...]:
-        """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""
         p = self._new
         a, b = STRIDE * FOOT[0], STRIDE * FOOT[1]
         vax, vaz, vbx, vbz = p[a + 3], p[a + 4], p[b + 3], p[b + 4]

@@ -32,7 +32,7 @@ import numpy as np
 import bipedbench
 from bipedbench.core.contact import ARMED, DISARMED, IN_CONTACT
 from bipedbench.core.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
-from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 from bipedbench.engines.reference_dynamics import Slides, WalkerDynamics
 
 RTOL = 1e-10
@@ -44,7 +44,7 @@ PEAK_WINDOW_S = 2e-3  #: s, searched for the normal force's peak after a touchdo
 PEAK_POINTS = 201  #: points of that search (10 µs apart)
 
 
-class ReferenceEngine:
+class ReferenceEngine(AdapterBase):
     """High-accuracy solver of the shared-contact walker (no engine)."""
 
     name: ClassVar[str] = "reference"
@@ -117,9 +117,6 @@ class ReferenceEngine:
 
     def joint_forces(self) -> np.ndarray:
         return self._last_jf.copy()
-
-    def close(self) -> None:
-        pass
 
     def _guards(self, slides: Slides, modes):
         """One event function per foot, by its state (see :class:`bipedbench.core.contact.ContactLaw`).

@@ -24,7 +24,14 @@ from bipedbench.core.contact import RECORD_DT, ContactLaw
 from bipedbench.core.errors import Unsupported
 from bipedbench.core.spec import Terrain
 from bipedbench.core.state import NQ, PHI0, X, Z
-from bipedbench.engines.base import Capability, SimSetup, mode_capability, terrain_unsupported
+from bipedbench.engines.base import (
+    Capability,
+    ContactSwitches,
+    FlatFeet,
+    SimSetup,
+    mode_capability,
+    terrain_unsupported,
+)
 from bipedbench.engines.registry import get_engine
 from bipedbench.scenarios.control import SteppedProgram, StepToStep, section_dt
 from bipedbench.scenarios.gait import JointProgram, initial_state
@@ -227,7 +234,7 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     foot_grf, joint_forces = adapter.foot_grf, adapter.joint_forces
     plain = shared and not law.gated  # the stateless law: two force() calls on floats
     # optional adapter fast path (see bipedbench.engines.base): the feet as 8 floats
-    flat = getattr(adapter, "foot_state_flat", None) if plain else None
+    flat = adapter.foot_state_flat if plain and isinstance(adapter, FlatFeet) else None
     force = law.force if shared else None
     feet = law.feet if shared else None
     ground = setup.ground
@@ -352,7 +359,7 @@ def _run_continuous(adapter, program, setup: SimSetup, t, q, qd, grf, jf, stop_o
                     detail: GrfDetail, events: list):
     """Engines that integrate the program themselves, in chunks with fall checks."""
     n_done, why = _advance_continuous(adapter, program, setup, t, q, qd, grf, jf, stop_on_fall)
-    switches = adapter.contact_switches() if hasattr(adapter, "contact_switches") else []
+    switches = adapter.contact_switches() if isinstance(adapter, ContactSwitches) else []
     _sampled_detail(t[:n_done], grf[:n_done], setup.ground, switches, detail, events)
     return n_done, why
 

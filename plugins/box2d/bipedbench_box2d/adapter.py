@@ -31,7 +31,7 @@ from typing import ClassVar
 import Box2D
 import numpy as np
 from bipedbench.core.state import NQ, X, Z
-from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 
 from bipedbench_box2d.mapping import NATIVE_MAPPING
 
@@ -75,7 +75,7 @@ except metadata.PackageNotFoundError:  # a source build
     _BOX2D_VERSION = Box2D.__version__
 
 
-class Box2dEngine:
+class Box2dEngine(AdapterBase):
     """The biped in Box2D; see the module docstring for every mapping."""
 
     name: ClassVar[str] = "box2d"
@@ -261,10 +261,6 @@ class Box2dEngine:
             r[sh:sh + 3] = x + d * ex, z + d * ez, phi
             r[ft:ft + 3] = x + s * ex, z + s * ez, phi
         self._q, self._qd = q, qd
-
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = self.foot_state_flat()
-        return np.array(((p0x, p0z), (p1x, p1z))), np.array(((v0x, v0z), (v1x, v1z)))
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""

@@ -62,8 +62,8 @@ from importlib import metadata
 from typing import ClassVar
 
 import numpy as np
-from bipedbench.core.state import NQ, X, Z
-from bipedbench.engines.base import Capability, NativeMapping, SimSetup
+from bipedbench.core.state import NQ, Q_NAMES, X, Z
+from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 from pydrake.geometry import (
     AddContactMaterial,
     Box,
@@ -103,8 +103,6 @@ except metadata.PackageNotFoundError:  # a source build of pydrake
 #: them to its near-rigid limit (the stiffest constraint it solves)
 KP = 1e14
 KD = 1e10
-#: our coordinate order (bipedbench.core.state.Q_NAMES) as Drake joint names
-JOINTS = ("x", "z", "phi0", "phi1", "knee0", "knee1", "ankle0", "ankle1")
 SLIDES = ("knee0", "knee1", "ankle0", "ankle1")
 
 
@@ -138,7 +136,7 @@ def _rod(mass: float, below_hip: float, inertia: float) -> SpatialInertia:
     )
 
 
-class DrakeEngine:
+class DrakeEngine(AdapterBase):
     """The biped as a discrete Drake MultibodyPlant; see the module docstring."""
 
     name: ClassVar[str] = "drake"
@@ -254,8 +252,8 @@ class DrakeEngine:
         order = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices()]
         if tuple(order) != SLIDES:
             raise RuntimeError(f"unexpected Drake actuator order {order}")
-        self._qi = np.array([joints[n].position_start() for n in JOINTS], dtype=np.intp)
-        self._vi = np.array([NQ + joints[n].velocity_start() for n in JOINTS], dtype=np.intp)
+        self._qi = np.array([joints[n].position_start() for n in Q_NAMES], dtype=np.intp)
+        self._vi = np.array([NQ + joints[n].velocity_start() for n in Q_NAMES], dtype=np.intp)
         self.plant = plant
         if self._native:
             self._root = builder.Build()

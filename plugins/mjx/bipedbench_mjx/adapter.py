@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from bipedbench.core.spec import ContactParams, Ground
 from bipedbench.core.state import NQ, PRESCRIBED, X, Z, feet_flat
-from bipedbench.engines.base import NativeMapping, SimSetup
+from bipedbench.engines.base import AdapterBase, NativeMapping, SimSetup
 from bipedbench.engines.mujoco import MujocoEngine
 from bipedbench.scenarios.driver import RECORD_DT, Recording
 from bipedbench.scenarios.scenario import Scenario
@@ -66,7 +66,7 @@ def compiled(key: SimSetup) -> tuple[MjxModel, Step]:
 _MUJOCO = {m.parameter: m for m in MujocoEngine.native_mapping}
 
 
-class MjxEngine:
+class MjxEngine(AdapterBase):
     """The biped in MuJoCo MJX; see the module docstring for every mapping."""
 
     name: ClassVar[str] = "mjx"
@@ -171,10 +171,6 @@ class MjxEngine:
         q[:2] = self._u[8:10]
         q[2:], qd[2:] = y[adr], y[nq + adr]
         return q, qd
-
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        out = np.array(self.foot_state_flat()).reshape(2, 2, 2)
-        return out[0], out[1]
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """``foot_state()`` as 8 plain floats (p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)."""

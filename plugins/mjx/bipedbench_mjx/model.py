@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from bipedbench.core.state import Q_NAMES
 from bipedbench.engines.base import SimSetup
-from bipedbench.engines.mujoco import JOINTS
 from bipedbench.export.mjcf import (
     SLIDES,
     NativeContact,
@@ -80,7 +80,7 @@ class MjxModel:
 
     mj: mujoco.MjModel  #: the host model (the MuJoCo adapter's, changed as the module says)
     mx: mjx.Model  #: the same on the JAX device
-    qadr: np.ndarray  #: qpos (= qvel) address of each joint of JOINTS present (6 with a fixed hip)
+    qadr: np.ndarray  #: qpos (= qvel) address of each joint of Q_NAMES present (6 with a fixed hip)
     feet: tuple[int, int]  #: body ids of foot0, foot1 (their COM is the foot point)
     foot_geoms: tuple[int, int]  #: geom ids of the foot spheres
     hip: int  #: body id of the hip (moved by set_state when it is welded)
@@ -101,7 +101,7 @@ def build(setup: SimSetup) -> MjxModel:
     def ident(kind: mujoco.mjtObj, name: str) -> int:
         return mujoco.mj_name2id(m, kind, name)
 
-    joints = JOINTS[2:] if setup.fixed_hip else JOINTS
+    joints = Q_NAMES[2:] if setup.fixed_hip else Q_NAMES
     qadr = np.array([m.jnt_qposadr[ident(mujoco.mjtObj.mjOBJ_JOINT, n)] for n in joints], np.intp)
     vadr = np.array([m.jnt_dofadr[ident(mujoco.mjtObj.mjOBJ_JOINT, n)] for n in joints], np.intp)
     if not np.array_equal(qadr, vadr) or m.nq != m.nv or m.nq != len(joints):
