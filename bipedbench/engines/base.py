@@ -194,3 +194,18 @@ class AdapterBase:
 
     def close(self) -> None:
         """Release the engine's resources (nothing here)."""
+
+    def bare_law(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray):
+        """For a ``bare_loop`` in shared mode: (the shared law, engine steps per recorded
+        sample), its effective masses to be refreshed at that interval as the driver does; or
+        None when the law's stateful touchdown rule has run the whole loop already, through its
+        two-foot entry point :meth:`~bipedbench.core.contact.ContactLaw.drive`."""
+        from bipedbench.core.contact import ContactLaw, sample_every
+
+        setup = self.setup  # type: ignore[attr-defined]
+        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
+        every = sample_every(setup.dt)
+        if law.gated:
+            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
+            return None
+        return law, every

@@ -305,7 +305,6 @@ class DartEngine(AdapterBase):
         ``setExtForce`` on each foot; ``world.step(False)``. No recording, no checks;
         ``foot_grf``/``joint_forces`` are not kept up to date.
         """
-        from bipedbench.core.contact import ContactLaw, sample_every
 
         skel, world = self._skel, self._world
         get_q, get_qd, set_cmd, world_step = (skel.getPositions, skel.getVelocities,
@@ -322,12 +321,10 @@ class DartEngine(AdapterBase):
                 world_step(False)
             self._q = self._qd = None
             return
-        setup = self.setup
-        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
-        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
-        if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
+        bare = self.bare_law(n_steps, targets_pos, targets_vel)
+        if bare is None:
             return
+        law, every = bare
         force, update = law.force, law.update_state
         f0, f1 = self._f3
         set0, set1 = self._feet[0].setExtForce, self._feet[1].setExtForce

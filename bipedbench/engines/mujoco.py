@@ -268,14 +268,10 @@ class MujocoEngine(AdapterBase):
                 target[:] = targets_pos[n]
                 mj_step(m, d)
             return
-        from bipedbench.core.contact import ContactLaw, sample_every
-
-        setup = self.setup
-        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
-        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
-        if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
+        bare = self.bare_law(n_steps, targets_pos, targets_vel)
+        if bare is None:
             return
+        law, every = bare
         force, update = law.force, law.update_state
         qpos, qvel, xfrc = d.qpos, d.qvel, self._xfrc
         s0, sin, cos = self._s0, math.sin, math.cos

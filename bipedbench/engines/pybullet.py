@@ -290,7 +290,6 @@ class PybulletEngine(AdapterBase):
         motors; ``stepSimulation``. No recording, no checks (the adapter's cached joint
         states are dropped: read again on demand).
         """
-        from bipedbench.core.contact import ContactLaw, sample_every
 
         cid, body, joints, prescribed = self._cid, self.body, self.joints, self.prescribed
         foot0, foot1 = self.feet
@@ -307,12 +306,10 @@ class PybulletEngine(AdapterBase):
                 step_sim(physicsClientId=cid)
             self._states = None
             return
-        setup = self.setup
-        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
-        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
-        if law.gated:  # the stateful touchdown rule: through the law's two-foot entry point
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
+        bare = self.bare_law(n_steps, targets_pos, targets_vel)
+        if bare is None:
             return
+        law, every = bare
         force, update = law.force, law.update_state
         joint_states, link_states, apply = pb.getJointStates, pb.getLinkStates, pb.applyExternalForce
         world = pb.WORLD_FRAME

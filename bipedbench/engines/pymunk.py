@@ -308,16 +308,14 @@ class PymunkEngine(AdapterBase):
         one go through :meth:`step` (the last one so that ``get_state`` has the body rows
         before and after it). No recording, no checks.
         """
-        from bipedbench.core.contact import ContactLaw, sample_every
-
         if n_steps <= 0:
             return
-        setup = self.setup
-        law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec) if self.shared else None
-        every = sample_every(setup.dt)  # the law's per-sample update, as in the driver
-        if law is not None and law.gated:  # the stateful touchdown rule: the law's own entry
-            law.drive(self, targets_pos[:n_steps], targets_vel[:n_steps], every)
-            return
+        law, every = None, 1
+        if self.shared:
+            bare = self.bare_law(n_steps, targets_pos, targets_vel)
+            if bare is None:
+                return
+            law, every = bare
 
         def harness_step(n: int) -> None:
             forces = None
