@@ -391,3 +391,139 @@ def test_report_has_the_doubling_table_and_bifurcation_figure():
     assert "rigid model, period two" in names and "mujoco, period two" in names
     stable, unstable = fig["data"][:2]
     assert stable["x"] == [3, 4] and unstable["x"] == [5]
+
+
+def test_chord_newton_finds_a_fixed_point_and_its_jacobian():
+    """The shared solver on an analytic map P(u) = c + A(u − c) + (u − c)²/2: it settles,
+    then converges to c; its last Jacobian is ∂P/∂u = A + diag(u − c) where it was taken,
+    within the difference error; a map that fails is a reason, not an exception."""
+    from bipedbench.analysis.orbit import chord_newton
+
+    rng = np.random.default_rng(3)
+    A = 0.3 * rng.normal(size=(4, 4))
+    c = np.array([0.1, -0.2, 0.3, 0.05])
+
+    def P(u):
+        d = u - c
+        return c + A @ d + 0.5 * d * d
+
+    seen = []
+    res = chord_newton(P, c + 0.05, lambda u: np.full(4, 1e-7), tol=1e-10, settle=3, newton=20,
+                       settled=1e-3, rate=0.3, on_iterate=lambda *a: seen.append(a[0]))
+    assert res.reason == "" and res.residual < 1e-10 and np.allclose(res.u, c, atol=1e-10)
+    assert seen == list(range(1, res.iterations + 1)) and len(res.history) == res.iterations
+    assert res.best_iteration == res.iterations and res.evaluations >= res.iterations + 4
+    assert np.allclose(res.jacobian, A + np.diag(res.jacobian_at - c), atol=1e-6)
+    assert not np.allclose(res.jacobian, A, atol=1e-6)  # a chord: not refreshed at c
+
+    def failing(u):
+        raise RuntimeError("step map failed: test")
+
+    bad = chord_newton(failing, c, lambda u: np.full(4, 1e-7), 1e-12, 3, 10, 1e-3, 0.3)
+    assert bad.reason == "step map failed: test" and bad.pu is None and bad.residual == math.inf
+
+
+def test_clearance_program_retracts_only_the_swing_foot():
+    """The native map's clearance: the swing leg's ankle (leg 0) retracted by CLEARANCE at the
+    window's middle, zero with its rate outside and at the ends; rates and accelerations the
+    derivatives of the positions; the other slides at 0."""
+    from bipedbench.studies.validation.compass_native import (
+        CLEAR_FROM,
+        CLEAR_UNTIL,
+        CLEARANCE,
+        ClearanceProgram,
+    )
+
+    prog = ClearanceProgram()
+    mid = 0.5 * (CLEAR_FROM + CLEAR_UNTIL)
+    pos, vel, acc = prog(mid)
+    assert pos[2] == pytest.approx(-CLEARANCE) and vel[2] == pytest.approx(0, abs=1e-12)
+    assert not np.any(pos[[0, 1, 3]]) and not np.any(vel[[0, 1, 3]])
+    for t in (0.0, CLEAR_FROM, CLEAR_UNTIL, 0.74):
+        assert np.all(prog(t)[0] == 0) and abs(prog(t)[1][2]) < 1e-15
+    t, h = 0.2, 1e-6
+    assert vel[2] == pytest.approx(0.0, abs=1e-12)
+    assert prog(t)[1][2] == pytest.approx((prog(t + h)[0][2] - prog(t - h)[0][2]) / (2 * h), rel=1e-6)
+    assert prog(t)[2][2] == pytest.approx((prog(t + h)[1][2] - prog(t - h)[1][2]) / (2 * h), rel=1e-5)
+    P, V = prog.arrays(np.array([t, mid]))
+    assert np.allclose(P[:, 2], [prog(t)[0][2], -CLEARANCE]) and np.allclose(V[1], 0, atol=1e-12)
+
+
+def test_native_map_needs_a_native_contact(scen):
+    from bipedbench.core.errors import Unsupported
+
+    with pytest.raises(Unsupported, match="no native contact"):
+        EngineCompassMap("reference", scen, contact="native")
+    with pytest.raises(ValueError, match="contact"):
+        EngineCompassMap("reference", scen, contact="off")
+
+
+def test_mujoco_native_contact_finds_the_passive_gait(scen, published):
+    """MuJoCo's own (compliant) contact: the periodic gait converges (residual ≤ 1e-8), its
+    period and impact angle near the rigid model of this spec. Measured (dt = 1e-4, k = 1e6):
+    period +0.87 %, θ +0.06 % against it (+0.90 %, +0.07 % against the published cycle), so
+    the bounds are 1.2 % and 0.3 %; the clearance changes the period by < 1e-5 relative (1 to
+    4 cm measured)."""
+    from bipedbench.studies.validation.compass import available_engines
+
+    if "mujoco" not in available_engines(("mujoco",)):
+        pytest.skip("mujoco not installed")
+    rigid = RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle()
+    cyc = find_engine_cycle("mujoco", scen, seed_section(rigid, scen), contact="native")
+    assert cyc.contact == "native"
+    assert cyc.converged and cyc.residual <= 1e-8, (cyc.reason, cyc.history)
+    assert cyc.period == pytest.approx(rigid.period, rel=0.012)
+    assert cyc.theta == pytest.approx(rigid.theta, rel=0.003)
+    assert cyc.period != pytest.approx(rigid.period, rel=1e-3)  # not the shared law's cycle
+    assert 0 < cyc.impact_duration < 0.02 and cyc.max_multiplier < 1
+
+
+def test_report_section_lists_native_rows_beside_the_shared_ones():
+    base = {"k": 1e6, "period": 0.74, "theta": 0.27, "period_rel": 0.004, "theta_rel": 0.0,
+            "post_rates": (-0.4, -1.0), "post_rates_rel": (0.1, -0.02), "converged": True,
+            "pass": True, "status": "ok", "residual": 1e-12}
+    rows = [{**base, "engine": "mujoco", "kind": "native"},
+            {**base, "engine": "mujoco", "kind": "cycle"},
+            {**base, "engine": "pybullet", "kind": "native", "converged": False, "pass": False,
+             "status": "not converged", "residual": 8.7e-3},
+            {"engine": "reference", "k": 1e6, "kind": "native", "status": "skipped",
+             "reason": "no native contact", "converged": False, "pass": False}]
+    sec = compass_report_section(rows)
+    names = [r[0] for r in sec["rows"][2:]]
+    assert names == ["mujoco", "mujoco (native)", "pybullet (native)", "reference (native)"]
+    assert sec["rows"][3][1] == "native"
+    assert sec["rows"][4][-1] == "not converged, residual 8.7e-03"
+    assert sec["rows"][5][-1] == "skipped: no native contact"
+    assert "native" in sec["note"]
+
+
+def test_default_engines_come_from_the_registry(monkeypatch):
+    """Every registered engine is in the default set or left out with a reason: those of
+    LEFT_OUT, a float32 engine whose step map resolves less than a converged cycle needs, a
+    name clash; one that does not load stays in (its row says unavailable)."""
+    from types import SimpleNamespace as NS
+
+    from bipedbench.core.errors import EngineUnavailable
+    from bipedbench.studies.validation import compass
+
+    fake = {"reference": NS(conflict=None), "coarse": NS(conflict=None),
+            "mjx": NS(conflict=None), "broken": NS(conflict=None),
+            "twice": NS(conflict="registered twice")}
+    classes = {"reference": NS(), "coarse": NS(step_map_resolution=1e-7), "mjx": NS()}
+
+    def get(name):
+        if name not in classes:
+            raise EngineUnavailable(f"engine '{name}' is unavailable")
+        return classes[name]
+
+    monkeypatch.setattr(compass, "entries", lambda: fake)
+    monkeypatch.setattr(compass, "get_engine", get)
+    keep, out = compass.default_engines()
+    assert keep == ["reference", "broken"]
+    assert set(out) == {"coarse", "mjx", "twice"} and all(out.values())
+    assert "1e-07" in out["coarse"] and out["mjx"] == compass.LEFT_OUT["mjx"]
+    monkeypatch.undo()
+    keep, out = compass.default_engines()
+    from bipedbench.engines.registry import entries
+
+    assert set(keep) | set(out) == set(entries()) and not set(keep) & set(out)

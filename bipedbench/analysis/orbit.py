@@ -1,7 +1,9 @@
 """Periodic orbits of the step map: Levenberg–Marquardt shooting and Floquet multipliers.
 
-The unknowns are the section state s (7,) and optionally some gait fields p ("free", e.g.
-``("psi", "T_step")``); the residual is R(s, p) = P(s; p) − s with P the step map of
+The unknowns are the section state s (7,: the hip's height h above the ground line m, the leg
+angles φ0 φ1 rad, the hip's world velocity ẋ ż m/s, the leg rates rad/s) and optionally some
+gait fields p ("free", e.g. ``("psi", "T_step")``, in the gait's units); the residual is
+R(s, p) = P(s; p) − s with P the step map of
 :mod:`bipedbench.analysis.stepmap` (legs relabelled). Jacobians are forward finite
 differences, all columns evaluated in one call (a batch, or a process pool for engines).
 Floquet multipliers are the eigenvalues of ∂P/∂s at the solution (7×7, the position along
@@ -17,6 +19,12 @@ touchdown inside the step, :mod:`bipedbench.analysis.stepmap`). A gait field hel
 The trivial fixed point: a walker standing still on its stance leg with the legs together
 maps onto itself too (the programs are relabelled). Every solve rejects iterates that do
 not advance (hip displacement along the ground per step below ``min_advance``) or that fall.
+
+A second solver for any map P: R^n → R^n given as a plain callable (:func:`chord_newton`):
+plain iterations of P while the residual is large, then chord Newton on P(u) = u with a
+forward-difference Jacobian (:func:`forward_jacobian`, the one helper both solvers use)
+refreshed only when an iteration stalls. It knows no coordinates: u and P(u) are in whatever
+units the caller's coordinates have, and the residual is the max-norm of P(u) − u in them.
 """
 
 from __future__ import annotations
@@ -118,6 +126,92 @@ def multipliers(J_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ev[np.argsort(-np.abs(ev))], DP
 
 
+def forward_jacobian(F: Callable[[np.ndarray], np.ndarray], z: np.ndarray, f0: np.ndarray,
+                     steps: np.ndarray) -> np.ndarray:
+    """∂F/∂z (len(f0), len(z)) by forward differences from f0 = F(z): column j is
+    (F(z + steps[j]·e_j) − f0) / steps[j]. ``F`` maps a batch of points (m, len(z)) to their
+    values (m, len(f0)), rows in order (one call: a batch or a pool may evaluate them together)."""
+    steps = np.asarray(steps, float)
+    return (np.asarray(F(z[None, :] + np.diag(steps))) - f0[None, :]).T / steps[None, :]
+
+
+@dataclass
+class ChordResult:
+    """The outcome of :func:`chord_newton`: its best iterate and how it got there."""
+
+    u: np.ndarray  #: the iterate of smallest residual (u0 when none was evaluated)
+    pu: np.ndarray | None  #: P(u) there (None: no iterate was evaluated)
+    residual: float  #: max |P(u) − u| at u (inf: none evaluated)
+    history: list[float]  #: the residual of every iterate, in order
+    jacobian: np.ndarray | None  #: the last ∂P/∂u (None: no Newton step was taken)
+    jacobian_at: np.ndarray | None  #: the iterate it was taken at
+    iterations: int  #: iterates tried (the last may have failed)
+    evaluations: int  #: calls of P, the Jacobians' included
+    best_iteration: int = 0  #: the iteration (1-based) of ``u`` (0: none)
+    reason: str = ""  #: why it stopped early (a failed map or a singular system), else ""
+
+
+def chord_newton(P: Callable[[np.ndarray], np.ndarray], u0: np.ndarray,
+                 fd_steps: Callable[[np.ndarray], np.ndarray], tol: float, settle: int,
+                 newton: int, settled: float, rate: float,
+                 on_iterate: Callable[[int, np.ndarray, np.ndarray, float], None] | None = None
+                 ) -> ChordResult:
+    """A fixed point of P: R^n → R^n from u0 (P raises RuntimeError where it fails).
+
+    Up to ``settle`` + ``newton`` iterates u_k, each evaluated (P(u_k), residual
+    max |P(u_k) − u_k|). While k ≤ ``settle`` and the residual exceeds ``settled`` the next
+    iterate is P(u_k); afterwards chord-Newton steps u ← u − (J − I)⁻¹(P(u) − u), J = ∂P/∂u
+    by :func:`forward_jacobian` (``fd_steps(u)``: the n steps, n more evaluations), computed
+    at the best iterate so far whenever an iterate shrank the residual by less than ``rate``
+    (or there is no J yet) and kept otherwise. It stops at a residual below ``tol``, after the
+    last iterate, when P fails or the system is singular (``reason``), or when a fresh
+    Jacobian at the best iterate was already taken there (the map's noise floor).
+    ``on_iterate(k, u_k, P(u_k), residual)`` is called after each evaluated iterate."""
+    evals = 0
+
+    def counted(u: np.ndarray) -> np.ndarray:
+        nonlocal evals
+        evals += 1
+        return P(u)
+
+    def batch(U: np.ndarray) -> np.ndarray:
+        return np.array([counted(u) for u in U])
+
+    u = np.asarray(u0, float)
+    eye = np.eye(len(u))
+    history: list[float] = []
+    J: np.ndarray | None = None
+    J_at: np.ndarray | None = None  #: where J was computed
+    best: tuple[float, np.ndarray, np.ndarray | None, int] = (math.inf, u, None, 0)
+    reason, it = "", 0
+    try:
+        for it in range(1, settle + newton + 1):
+            pu = counted(u)
+            err = float(np.max(np.abs(pu - u)))
+            if on_iterate is not None:
+                on_iterate(it, u, pu, err)
+            stalled = J is None or err > rate * history[-1]
+            history.append(err)
+            if err < best[0]:
+                best = (err, u, pu, it)
+            if err < tol or it == settle + newton:
+                break
+            if it <= settle and err > settled:
+                u = pu
+                continue
+            if stalled:
+                _, u, pu, _ = best
+                if J_at is not None and np.array_equal(J_at, u):
+                    break  # a fresh Jacobian at the best point did not help: the map's floor
+                J, J_at = forward_jacobian(batch, u, pu, fd_steps(u)), u.copy()
+            u = u - np.linalg.solve(J - eye, pu - u)
+    except (RuntimeError, np.linalg.LinAlgError) as e:
+        reason = str(e)
+    err, u, pu, at = best
+    return ChordResult(u=u, pu=pu, residual=err, history=history, jacobian=J, jacobian_at=J_at,
+                       iterations=it, evaluations=evals, best_iteration=at, reason=reason)
+
+
 def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol: float = 1e-10,
                 max_iter: int = 40, h: float = 1e-6, workers: int | None = None,
                 min_advance: float = MIN_ADVANCE, bounds: dict | None = None,
@@ -149,9 +243,7 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
         return F, qty, ok & (qty["advance"] >= min_advance)
 
     def jac(z: np.ndarray, r0: np.ndarray) -> np.ndarray:
-        hs = h * np.maximum(1.0, np.abs(z))
-        Z = np.repeat(z[None, :], len(z), axis=0) + np.diag(hs)
-        return (evaluate(Z)[0] - r0[None, :]).T / hs[None, :]
+        return forward_jacobian(lambda Z: evaluate(Z)[0], z, r0, h * np.maximum(1.0, np.abs(z)))
 
     def point(F, qty, ok, i: int = 0) -> tuple[np.ndarray, dict[str, float]]:
         return (F[i] if ok[i] else np.full(F.shape[1], np.nan)), {k: float(v[i]) for k, v in
@@ -204,5 +296,5 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
                  theta_td=q["theta_td"], imposed=impose)
 
 
-__all__ = ["IMPOSABLE", "MIN_ADVANCE", "Orbit", "check_imposed", "multipliers",
-           "residual_batch", "solve_orbit"]
+__all__ = ["IMPOSABLE", "MIN_ADVANCE", "ChordResult", "Orbit", "check_imposed", "chord_newton",
+           "forward_jacobian", "multipliers", "residual_batch", "solve_orbit"]

@@ -227,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--doubling", action="store_true",
                    help="also continue every engine's cycle in slope to its period doubling "
                         "(~5 min more of CPU per engine; default: the cycles and the stiffness sweep)")
+    p.add_argument("--native", action="store_true",
+                   help="also find every engine's cycle on its own (native) contact, reported "
+                        "beside the shared-law rows (~1 min more of CPU; default: off)")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("stability", help="push recovery and basin-of-attraction slices per engine, "

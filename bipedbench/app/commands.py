@@ -269,12 +269,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from bipedbench.studies.validation.compass import ENGINES, run_compass_validation
+    from bipedbench.studies.validation.compass import default_engines, run_compass_validation
     from bipedbench.studies.validation.compass_report import compass_report_section
 
-    engines = args.engines.split(",") if args.engines else ENGINES
+    if args.engines:
+        engines = args.engines.split(",")
+    else:
+        engines, left_out = default_engines()
+        for name, why in left_out.items():
+            print(f"not in the default engine set: {name}: {why}")
     rows = run_compass_validation(engines, Path(args.out), workers=args.workers, force=args.force,
-                                  doubling=args.doubling)
+                                  doubling=args.doubling, native=args.native)
     section = compass_report_section(rows)
     print(section["title"])
     print(" | ".join(section["header"]))

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from bipedbench.analysis.orbit import multipliers, residual_batch
+from bipedbench.analysis.orbit import forward_jacobian, multipliers, residual_batch
 from bipedbench.analysis.stepmap import NS, StepMap
 from bipedbench.scenarios.gait_file import gait_path, gaits_dir, load_gait
 from bipedbench.scenarios.scenario import Scenario
@@ -81,14 +81,6 @@ class Point:
     iterations: int  #: Newton iterations of the corrector
 
 
-def fd_jacobian(F: Callable[[np.ndarray], np.ndarray], z: np.ndarray, r: np.ndarray,
-                h: float = 1e-6) -> np.ndarray:
-    """∂F/∂z by forward differences, all columns in one batch call F(Z (n, n)) -> (n, n − 1)."""
-    hs = h * np.maximum(1.0, np.abs(z))
-    Fz = F(z[None, :] + np.diag(hs))
-    return (Fz - r[None, :]).T / hs[None, :]
-
-
 def null_tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     """The unit null vector of J·diag(scale) (the branch's tangent in z / scale), oriented
     along ``previous`` (or towards a falling last component, the parameter, if none)."""
@@ -111,7 +103,7 @@ def correct(F: Callable[[np.ndarray], np.ndarray], z: np.ndarray, c: np.ndarray,
     for it in range(1, max_iter + 1):
         if not math.isfinite(err):
             return z, err, it, None
-        J = fd_jacobian(F, z, r, h)
+        J = forward_jacobian(F, z, r, h * np.maximum(1.0, np.abs(z)))
         if err < tol:
             return z, err, it - 1, J
         G = np.vstack([J, c / scale])
@@ -129,7 +121,7 @@ def correct(F: Callable[[np.ndarray], np.ndarray], z: np.ndarray, c: np.ndarray,
         else:
             return z, err, it, None
         z, r, err = z + dz, rt, et
-    J = fd_jacobian(F, z, r, h) if err < tol else None
+    J = forward_jacobian(F, z, r, h * np.maximum(1.0, np.abs(z))) if err < tol else None
     return z, err, max_iter, J
 
 
@@ -154,7 +146,7 @@ def continue_arclength(F: Callable[[np.ndarray], np.ndarray], z0: np.ndarray,
     Returns the points and why the branch ended.
     """
     r0 = F(z0[None, :])[0]
-    J0 = fd_jacobian(F, z0, r0, h)
+    J0 = forward_jacobian(F, z0, r0, h * np.maximum(1.0, np.abs(z0)))
     t = null_tangent(J0, scale, None)
     pts = [Point(z0, t, J0, float(np.max(np.abs(r0))), 0.0, 0)]
     n = len(z0)

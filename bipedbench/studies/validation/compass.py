@@ -1,8 +1,9 @@
 """The passive compass-gait validation: every engine's periodic gait beside the published one.
 
-:func:`run_compass_validation` (all engines, the stiffness sweep, the period-doubling routes, a
-JSON): its independent :class:`Piece` s (one engine's periodic gait at one stiffness, or its
-period-doubling route, :mod:`bipedbench.studies.validation.compass_doubling`) run in the isolated
+:func:`run_compass_validation` (all engines, the stiffness sweep, the period-doubling routes,
+the engines' own contacts, a JSON): its independent :class:`Piece` s (one engine's periodic gait
+at one stiffness on the shared law or on its native contact, or its period-doubling route,
+:mod:`bipedbench.studies.validation.compass_doubling`) run in the isolated
 workers of :func:`bipedbench.runner.parallel.run_tasks` and are cached under ``OUT/compass/`` by the
 hash of everything they depend on, each row judged against the published cycle and the spec's
 rigid model (:func:`_judge`) or the published model's doubling slope (:func:`_judge_doubling`).
@@ -27,7 +28,8 @@ import numpy as np
 
 from bipedbench.core.spec import spec_hash
 from bipedbench.core.state import PHI0, PHI1, X, Z
-from bipedbench.engines.registry import get_engine
+from bipedbench.engines.base import Capability
+from bipedbench.engines.registry import entries, get_engine
 from bipedbench.scenarios.scenario import Scenario, load_scenario
 from bipedbench.studies.validation.compass_doubling import SETTINGS as DOUBLING_SETTINGS
 from bipedbench.studies.validation.compass_doubling import engine_route, rigid_route
@@ -39,6 +41,13 @@ from bipedbench.studies.validation.compass_map import (
     find_engine_cycle,
     seed_section,
 )
+from bipedbench.studies.validation.compass_native import (
+    CLEAR_FROM,
+    CLEAR_UNTIL,
+    CLEARANCE,
+    NATIVE_DELTA_SCALE,
+    NATIVE_FOOT_RADIUS,
+)
 from bipedbench.studies.validation.rigid_compass import (
     PUBLISHED,
     RigidCompass,
@@ -48,7 +57,9 @@ from bipedbench.studies.validation.rigid_compass import (
 
 SCENARIO = "compass-gait"
 
-ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake")
+#: registered engines left out of the default set, and why (``--engines`` still runs them)
+LEFT_OUT = {"mjx": "~10× slower than MuJoCo per step-map evaluation (2.7 s against 0.27 s, "
+                   "measured, after ~11 s of JIT compilation): --engines mjx runs it"}
 #: N/m, the stiffness sweep (damping scaled with √k so the damping ratio stays the scenario's)
 SWEEP_K = (1e5, 3e5, 1e6, 3e6, 1e7)
 TOLERANCE = 0.005  #: relative, on step period and impact angle against the published cycle
@@ -73,7 +84,10 @@ ITERATIONS = (8, 8)
 #: relative cost of one step-map evaluation per engine (measured, 1 = MuJoCo): longest first
 COST = {"reference": 0.7, "drake": 6.0, "pymunk": 3.5, "pybullet": 1.7, "dart": 1.3}
 #: relative cost of a piece per kind (1 = one periodic gait); the rigid model's route is cheap
-KIND_COST = {"doubling": 8.0}
+KIND_COST = {"doubling": 8.0, "native": 1.5}
+#: the native map's settings (compass_native), part of a native piece's key
+NATIVE_SETTINGS = {"clearance": (CLEARANCE, CLEAR_FROM, CLEAR_UNTIL),
+                   "foot_radius": NATIVE_FOOT_RADIUS, "delta_scale": NATIVE_DELTA_SCALE}
 #: the step map's definition (section, event location), part of every cached piece's key
 MAP_VERSION = 2
 CACHE_DIR = "compass"  #: under the --out folder: one JSON per piece, named by its key
@@ -82,8 +96,9 @@ CACHE_DIR = "compass"  #: under the --out folder: one JSON per piece, named by i
 @dataclass(frozen=True)
 class Piece:
     """One independent piece of the validation: one engine's periodic gait and multipliers at
-    one stiffness k (N/m), of kind "cycle" (the scenario's k) or "sweep" (another one), or its
-    period-doubling route at k, kind "doubling" (engine ``RIGID``: the rigid model's)."""
+    one stiffness k (N/m), of kind "cycle" (the scenario's k) or "sweep" (another one), or on
+    its own contact, kind "native" (k: the scenario's, which a compliant native contact takes),
+    or its period-doubling route at k, kind "doubling" (engine ``RIGID``: the rigid model's)."""
 
     engine: str
     k: float
@@ -96,6 +111,8 @@ class Piece:
         solver = {"iterations": ITERATIONS, "horizon": HORIZON, "fd": FD_STEPS, "map": MAP_VERSION}
         if self.kind == "doubling":
             solver["doubling"] = DOUBLING_SETTINGS
+        if self.kind == "native":
+            solver["native"] = NATIVE_SETTINGS
         return spec_hash(scenario_at(self.k), self.engine, version, self.kind, solver,
                          bipedbench.__version__)
 
@@ -110,8 +127,10 @@ def _task(piece: Piece) -> dict[str, Any]:
         return _doubling_task(piece, scen)
     s0 = seed_section(RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle(), scen)
     settle, newton = ITERATIONS
+    contact = "native" if piece.kind == "native" else "shared"
     try:
-        cyc = find_engine_cycle(piece.engine, scen, s0, settle=settle, newton=newton)
+        cyc = find_engine_cycle(piece.engine, scen, s0, settle=settle, newton=newton,
+                                contact=contact)
         row = asdict(cyc)
         row["status"] = "ok" if cyc.converged else "not converged"
     except Exception as err:  # noqa: BLE001 - an engine fault is a result
@@ -229,7 +248,46 @@ def _judge_doubling(row: dict[str, Any], rigid_deg: float | None) -> dict[str, A
     return row
 
 
-def available_engines(engines=ENGINES) -> list[str]:
+def native_engines(engines: list[str]) -> tuple[list[str], dict[str, str]]:
+    """The engines (available ones) with a native contact, and the others -> why not."""
+    have, skip = [], {}
+    for name in engines:
+        if Capability.NATIVE_CONTACT in get_engine(name).capabilities:
+            have.append(name)
+        else:
+            skip[name] = ("no native contact: it runs the shared law only" if name == "reference"
+                          else "the engine declares no native contact")
+    return have, skip
+
+
+def default_engines() -> tuple[list[str], dict[str, str]]:
+    """The default engine set, from the engine registry (built-ins first, then plugins), and
+    each registered engine left out of it -> why: those of ``LEFT_OUT`` and those whose step
+    map resolves less than a converged cycle needs (``step_map_resolution`` above
+    ``CONVERGED``, a float32 engine). An engine that does not load stays in the set (its row
+    says unavailable)."""
+    from bipedbench.studies.validation.compass_map import CONVERGED
+
+    keep, out = [], {}
+    for name, entry in entries().items():
+        if name in LEFT_OUT or entry.conflict:
+            out[name] = LEFT_OUT.get(name) or str(entry.conflict)
+            continue
+        try:
+            res = float(getattr(get_engine(name), "step_map_resolution", 0.0))
+        except Exception:  # noqa: BLE001 - an unavailable engine is reported by its row
+            res = 0.0
+        if res > CONVERGED:
+            out[name] = (f"its step map resolves {res:g} (step_map_resolution), above the "
+                         f"{CONVERGED:g} residual of a converged cycle: --engines {name} runs it")
+            continue
+        keep.append(name)
+    return keep, out
+
+
+def available_engines(engines=None) -> list[str]:
+    """The engines of ``engines`` (default: :func:`default_engines`) that load."""
+    engines = default_engines()[0] if engines is None else engines
     out = []
     for name in engines:
         try:
@@ -240,22 +298,24 @@ def available_engines(engines=ENGINES) -> list[str]:
     return out
 
 
-def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
+def run_compass_validation(engines=None, out_dir: str | Path = "reports",
                            sweep_k=SWEEP_K, sweep_engines=None, workers: int | None = None,
                            force: bool = False, progress: bool = True,
-                           doubling: bool = False) -> list[dict[str, Any]]:
+                           doubling: bool = False, native: bool = False) -> list[dict[str, Any]]:
     """The periodic passive gait in every engine at the scenario's stiffness (with
-    multipliers), the stiffness sweep, the rigid model's period-doubling route and (``doubling``)
-    every engine's at the scenario's stiffness; writes ``out_dir/compass.json``;
+    multipliers), the stiffness sweep, the rigid model's period-doubling route, (``doubling``)
+    every engine's at the scenario's stiffness and (``native``) every engine's gait on its own
+    contact (engines without one get a "skipped" row with the reason); writes
+    ``out_dir/compass.json``;
     returns the rows. Every piece is cached under ``out_dir/compass/`` by its key; ``force``
     recomputes them.
 
-    Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k) or "sweep" (up to
-    the engine's ``DT_HOLDS``), judged by :func:`_judge`, and "doubling" (engine ``RIGID``
-    first, then each engine judged by :func:`_judge_doubling`)."""
+    Rows: one per (engine, k, kind) with ``kind`` "cycle" (the scenario's k), "sweep" (up to
+    the engine's ``DT_HOLDS``) or "native", judged by :func:`_judge`, and "doubling" (engine
+    ``RIGID`` first, then each engine judged by :func:`_judge_doubling`)."""
     from tqdm.auto import tqdm
 
-    engines = list(engines)
+    engines = list(default_engines()[0] if engines is None else engines)
     usable = available_engines(engines)
     versions = {RIGID: "model", **{e: get_engine(e).engine_version() for e in usable}}
     base = load_scenario(SCENARIO)
@@ -269,6 +329,8 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
     pieces = [Piece(e, k0, "cycle") for e in usable]
     pieces += [Piece(e, k, "sweep") for e in swept for k in ks if k <= DT_HOLDS.get(e, math.inf)]
     pieces += [Piece(e, k0, "doubling") for e in (RIGID, *(usable if doubling else ()))]
+    natives, no_native = native_engines(usable) if native else ([], {})
+    pieces += [Piece(e, k0, "native") for e in natives]
     with tqdm(total=len(pieces), desc="validate compass", unit="piece",
               disable=not progress) as bar:
         rows = run_pieces(pieces, out_dir, versions, bar, workers, force)
@@ -278,6 +340,8 @@ def run_compass_validation(engines=ENGINES, out_dir: str | Path = "reports",
             for r in rows]
     rows += [{"engine": e, "k": k0, "kind": "cycle", "status": "unavailable",
               "converged": False, "pass": False} for e in engines if e not in usable]
+    rows += [{"engine": e, "k": k0, "kind": "native", "status": "skipped", "reason": why,
+              "converged": False, "pass": False} for e, why in no_native.items()]
     out = {
         "scenario": SCENARIO, "published": PUBLISHED, "published_cycle": published.as_dict(),
         "rigid_spec_cycle": rigid_spec.as_dict(),

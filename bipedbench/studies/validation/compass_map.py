@@ -1,8 +1,11 @@
 """The compass gait in any registered engine: its step map and its periodic gait.
 
 The engines run the passive walker of :mod:`bipedbench.studies.validation.rigid_compass` through the
-driver with the shared contact law (``contact.touchdown = "ahead"``, the scuffing treatment;
-implicit friction, whose explicit form chatters under the heel strike's ~40 BW).
+driver, by default with the shared contact law (``contact.touchdown = "ahead"``, the scuffing
+treatment; implicit friction, whose explicit form chatters under the heel strike's ~40 BW), or
+(``contact = "native"``) with the engine's own contact, the swing foot cleared on its ankle
+slide and the events read from the recorded ground force
+(:mod:`bipedbench.studies.validation.compass_native`).
 
 Section (:class:`EngineCompassMap`): the instant the landing foot touches the ground (its
 penetration δ crosses 0), legs relabelled (the leg in stance = leg 0), the position along the
@@ -14,7 +17,9 @@ cubic would bend; by a cubic on the last free-flight samples in the continuous r
 map is then smooth, and :func:`find_engine_cycle` solves P(s) = s by chord Newton with a
 finite-difference Jacobian on the section's 6 free coordinates (its eigenvalues: the Floquet
 multipliers per step). It reports the step period, θ at touchdown, the leg rates just after
-the impact (when the landing foot has stopped) and the impact duration.
+the impact (when the landing foot has stopped) and the impact duration. Units SI (m, s, m/s),
+angles rad; "along" is the ground line's tangent, the normal points out of the ground
+(:mod:`bipedbench.core.terrain`).
 """
 
 from __future__ import annotations
@@ -27,11 +32,20 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
+from bipedbench.analysis.orbit import chord_newton, forward_jacobian
 from bipedbench.core.contact import normal_terms
+from bipedbench.core.errors import Unsupported
 from bipedbench.core.state import NQ, PHI0, PHI1, X, Z
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.scenarios.scenario import Scenario
+from bipedbench.studies.validation.compass_native import (
+    CONTACTS,
+    NATIVE_DELTA_SCALE,
+    ClearanceProgram,
+    force_crossing,
+    native_scenario,
+)
 from bipedbench.studies.validation.rigid_compass import RigidCycle
 
 HORIZON = 0.78  #: s, simulated per step-map evaluation: the step period (0.74 s) and a margin
@@ -71,16 +85,26 @@ class EngineCompassMap:
     foot (leg 1) touches the ground (its δ = 0) while the stance foot (leg 0) carries the
     walker. The map runs one step through the driver (sampled every dt) and locates the
     next touchdown of leg 0 between the samples that bracket it (:meth:`_crossing`).
+    ``contact``: "shared" (the scenario's law) or "native" (the engine's own contact, on
+    :func:`~bipedbench.studies.validation.compass_native.native_scenario`; Unsupported for an
+    engine without one).
     """
 
-    def __init__(self, engine: str, scenario: Scenario, horizon: float = HORIZON):
-        self.engine, self.scenario = engine, scenario
+    def __init__(self, engine: str, scenario: Scenario, horizon: float = HORIZON,
+                 contact: str = "shared"):
+        if contact not in CONTACTS:
+            raise ValueError(f"contact = {contact!r}: one of {', '.join(CONTACTS)}")
+        cls = get_engine(engine)
+        self.native = contact == "native"
+        if self.native and Capability.NATIVE_CONTACT not in cls.capabilities:
+            raise Unsupported(f"engine '{engine}' has no native contact")
+        self.engine, self.contact = engine, contact
+        self.scenario = native_scenario(scenario) if self.native else scenario
         self.horizon = horizon  #: s, simulated per evaluation (doubled when the step is longer)
         spec, ground = scenario.body, scenario.ground
         self.s0 = spec.foot_offset
         self.n = np.array(ground.normal)
         self.t = np.array(ground.tangent)
-        cls = get_engine(engine)
         self.continuous = Capability.CONTINUOUS in cls.capabilities  #: exact samples, no steps
         #: dt, when the engine's law sees the feet after a step's start (bipedbench.scenarios.driver)
         self.lag = float(getattr(cls, "foot_state_lag", 0.0))
@@ -135,8 +159,9 @@ class EngineCompassMap:
         """The driver's recording of ``duration`` s from (q, qd), sampled every dt."""
         from bipedbench.scenarios.driver import run
 
-        return run(self.engine, self.scenario, "shared", initial=(q, qd), duration=duration,
-                   stop_on_fall=False, record_dt=self.scenario.dt)
+        program = ClearanceProgram() if self.native else None
+        return run(self.engine, self.scenario, self.contact, initial=(q, qd), duration=duration,
+                   stop_on_fall=False, record_dt=self.scenario.dt, program=program)
 
     def _crossing(self, rec: Any, n: int, g: Any, before: bool = False
                   ) -> tuple[float, np.ndarray, np.ndarray]:
@@ -168,7 +193,14 @@ class EngineCompassMap:
         stays loaded."""
         fn = rec.grf @ self.n
         off = np.nonzero(fn[1:, 0] <= 0)[0]
-        return None if not len(off) else self._crossing(rec, int(off[0]) + 1, self._load)
+        if not len(off):
+            return None
+        n = int(off[0]) + 1
+        if not self.native:
+            return self._crossing(rec, n, self._load)
+        t = force_crossing(rec.t, fn[:, 0], n)
+        w = (t - rec.t[n - 1]) / (rec.t[n] - rec.t[n - 1])
+        return t, (1 - w) * rec.q[n - 1] + w * rec.q[n], (1 - w) * rec.qd[n - 1] + w * rec.qd[n]
 
     def _touchdown(self, rec: Any) -> tuple[float, np.ndarray, np.ndarray] | None:
         """(t s, q, qd) where the swing foot (leg 0) reaches the ground (its δ = 0), or None when
@@ -181,6 +213,8 @@ class EngineCompassMap:
         n = int(free[0] + on[0]) if len(on) else 0
         if n - 2 < free[0]:
             return None
+        if self.native:  # the engine's own contact: the foot point's δ, as the engine sees it
+            return self._crossing(rec, n, lambda q, qd: self._delta(q, 0), before=True)
         return self._crossing(rec, n, self._gap, before=True)
 
     def _impact_end(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray
@@ -198,7 +232,7 @@ class EngineCompassMap:
         s = np.asarray(s, float)
         nan = np.full(7, np.nan)
         q0, qd0 = self.state(s)
-        if self._delta(q0, 0) <= 0:
+        if not self.native and self._delta(q0, 0) <= 0:
             return StepOutcome(nan, False, "stance foot not in the ground at the section")
         wall = time.perf_counter()
         horizon = horizon or self.horizon
@@ -221,8 +255,10 @@ class EngineCompassMap:
         adv = float((q1[:2] - q0[:2]) @ self.t)
         theta = 0.5 * float(q1[PHI0] - q1[PHI1])
         ok = bool(np.all(np.isfinite(s1))) and adv > 0.05 and abs(theta) < 1.2
-        return StepOutcome(s1, ok, "" if ok else "no forward step", t_td, theta, adv, t_imp,
-                           post, wall, lo[0], bounces)
+        why = "" if ok else "no forward step"
+        if ok and self.native and theta <= 0:  # no touchdown rule: a foot may land behind
+            ok, why = False, "the swing foot touched down behind the stance foot"
+        return StepOutcome(s1, ok, why, t_td, theta, adv, t_imp, post, wall, lo[0], bounces)
 
 
 def hermite(qa: np.ndarray, va: np.ndarray, qb: np.ndarray, vb: np.ndarray, dt: float,
@@ -275,6 +311,7 @@ class EngineCycle:
     reason: str = ""
     history: list[float] = field(default_factory=list)
     thetas: list[float] = field(default_factory=list)  #: rad, θ at each touchdown of the cycle
+    contact: str = "shared"  #: the step map's contact mode (:class:`EngineCompassMap`)
 
 
 def reduce_section(s: np.ndarray, scenario: Scenario) -> np.ndarray:
@@ -306,92 +343,66 @@ SETTLED = 1e-3
 CONVERGED = 1e-8  #: largest |P(s) − s| component (m, rad, m/s, rad/s) of a converged cycle
 
 
-def _fd_steps(u: np.ndarray, fd: tuple[float, float, float]) -> np.ndarray:
-    """Finite-difference steps of the 6 reduced coordinates (m, rad, m/s, m/s, rad/s, rad/s)."""
-    return np.array([fd[0] * u[0], fd[1], fd[2], fd[2], fd[2], fd[2]])
-
-
-def _jacobian(P: Any, u: np.ndarray, pu: np.ndarray, fd: tuple[float, float, float]
-              ) -> np.ndarray:
-    """∂P/∂u (6, 6) by forward differences from pu = P(u) (6 evaluations of P)."""
-    hs = _fd_steps(u, fd)
-    return np.column_stack([(P(u + e) - pu) / h for e, h in zip(np.diag(hs), hs, strict=True)])
+def fd_steps(u: np.ndarray, fd: tuple[float, float, float] = FD_STEPS,
+             native: bool = False) -> np.ndarray:
+    """Finite-difference steps of the 6 reduced coordinates (m, rad, m/s, m/s, rad/s, rad/s);
+    ``native``: δ_stance's is fd[0]·max(|δ_stance|, ``NATIVE_DELTA_SCALE``) (a rigid contact
+    holds the foot at δ ≈ 0)."""
+    d = fd[0] * max(abs(u[0]), NATIVE_DELTA_SCALE) if native else fd[0] * u[0]
+    return np.array([d, fd[1], fd[2], fd[2], fd[2], fd[2]])
 
 
 def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: float = 1e-10,
                       settle: int = 8, newton: int = 8, horizon: float = HORIZON,
                       fd: tuple[float, float, float] = FD_STEPS, multipliers: bool = True,
-                      verbose: bool = False, steps: int = 1) -> EngineCycle:
+                      verbose: bool = False, steps: int = 1, contact: str = "shared"
+                      ) -> EngineCycle:
     """The periodic gait of ``steps`` steps in ``engine``, a fixed point of the step map
     composed ``steps`` times (P): up to ``settle`` iterations of P (until the residual is below
     ``SETTLED``), then up to ``newton`` chord-Newton steps on the 6 reduced section
     coordinates: one forward-difference Jacobian (6 evaluations of P), refreshed only when an
     iteration shrinks the residual by less than ``CHORD_RATE``. The Floquet multipliers (of P)
     are the eigenvalues of the last Jacobian (6; the seventh, across the section, is 0), when
-    ``multipliers``; ``newton = 0`` iterates the map only."""
+    ``multipliers``; ``newton = 0`` iterates the map only. ``contact``: the map's
+    (:class:`EngineCompassMap`). The iteration is :func:`bipedbench.analysis.orbit.chord_newton`."""
     wall0 = time.perf_counter()
-    mp = EngineCompassMap(engine, scenario, horizon)
+    mp = EngineCompassMap(engine, scenario, horizon, contact)
+    native = mp.native
     evals = 0
-    history: list[float] = []
-
-    def run(u: np.ndarray) -> list[StepOutcome]:
-        """The outcomes of up to ``steps`` steps from u (the last one failed, or the last)."""
-        outs = [mp.step(expand_section(u, scenario))]
-        while outs[-1].ok and len(outs) < steps:
-            s = expand_section(reduce_section(outs[-1].s_next, scenario), scenario)
-            outs.append(mp.step(s))
-        return outs
+    last: list[StepOutcome] = []  #: the outcomes of the latest evaluation of P
+    outcomes: dict[int, list[StepOutcome]] = {}  #: iteration -> its iterate's outcomes
 
     def P(u: np.ndarray) -> np.ndarray:
-        nonlocal evals
+        """The map composed ``steps`` times on reduced coordinates (RuntimeError: it failed)."""
+        nonlocal evals, last
         evals += 1
-        out = run(u)[-1]
-        if not out.ok:
-            raise RuntimeError(f"step map failed: {out.reason}")
-        return reduce_section(out.s_next, scenario)
+        last = [mp.step(expand_section(u, scenario))]
+        while last[-1].ok and len(last) < steps:
+            s = expand_section(reduce_section(last[-1].s_next, scenario), scenario)
+            last.append(mp.step(s))
+        if not last[-1].ok:
+            raise RuntimeError(f"step map failed: {last[-1].reason}")
+        return reduce_section(last[-1].s_next, scenario)
 
-    u = reduce_section(np.asarray(s0, float), scenario)
-    reason, it = "", 0
-    J: np.ndarray | None = None
-    J_at: np.ndarray | None = None  #: where J was computed
-    best: tuple[float, np.ndarray, list[StepOutcome], np.ndarray] = (math.inf, u, [], u)
-    try:
-        for it in range(1, settle + newton + 1):
-            evals += 1
-            outs = run(u)
-            if not outs[-1].ok:
-                reason = outs[-1].reason
-                break
-            out = outs[0]
-            un = reduce_section(outs[-1].s_next, scenario)
-            err = float(np.max(np.abs(un - u)))
-            if verbose:
-                print(f"  [{engine} k={scenario.contact.k:.0e}] it {it} |R|={err:.3e} "
-                      f"T={out.period:.9f} theta={out.theta:.9f}", flush=True)
-            stalled = J is None or err > CHORD_RATE * history[-1]
-            history.append(err)
-            if err < best[0]:
-                best = (err, u, outs, un)
-            if err < tol or it == settle + newton:
-                break
-            if it <= settle and err > SETTLED:
-                u = un
-                continue
-            if stalled:
-                _, u, _, un = best
-                if J_at is not None and np.array_equal(J_at, u):
-                    break  # a fresh Jacobian at the best point did not help: the map's floor
-                J, J_at = _jacobian(P, u, un, fd), u.copy()
-            u = u - np.linalg.solve(J - np.eye(6), un - u)
-    except (RuntimeError, np.linalg.LinAlgError) as e:
-        reason = str(e)
-    err, u, outs, un_best = best
+    def on_iterate(it: int, u: np.ndarray, pu: np.ndarray, err: float) -> None:
+        outcomes[it] = last
+        if verbose:
+            print(f"  [{engine} k={scenario.contact.k:.0e}] it {it} |R|={err:.3e} "
+                  f"T={last[0].period:.9f} theta={last[0].theta:.9f}", flush=True)
+
+    res = chord_newton(P, reduce_section(np.asarray(s0, float), scenario), lambda u: fd_steps(u, fd, native),
+                       tol, settle, newton, SETTLED, CHORD_RATE, on_iterate)
+    reason, u, err, J, it = res.reason, res.u, res.residual, res.jacobian, res.iterations
+    outs = outcomes.get(res.best_iteration, [])
     out = outs[0] if outs else None
     mult: list[tuple[float, float]] = []
     maxm = math.nan
     if out is not None and multipliers:
         try:
-            ev = np.linalg.eigvals(J if J is not None else _jacobian(P, u, un_best, fd))
+            if J is None:
+                J = forward_jacobian(lambda U: np.array([P(v) for v in U]), u, res.pu,
+                                     fd_steps(u, fd, native))
+            ev = np.linalg.eigvals(J)
             ev = ev[np.argsort(-np.abs(ev))]
             mult = [(float(v.real), float(v.imag)) for v in ev]
             maxm = float(np.max(np.abs(ev)))
@@ -408,5 +419,5 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
         impact_duration=out.impact_duration if ok else nan,
         step_length=out.advance if ok else nan, multipliers=mult, max_multiplier=maxm,
         iterations=it, evaluations=evals, wall_s=time.perf_counter() - wall0, reason=reason,
-        history=history, thetas=[o.theta for o in outs])
+        history=res.history, thetas=[o.theta for o in outs], contact=contact)
 

@@ -1,6 +1,7 @@
 """The compass-gait validation's report section (``reports.html.render(extra_sections=...)``).
 
-The section's main table is the published cycle and each engine's periodic gait; its
+The section's main table is the published cycle and each engine's periodic gait on the shared
+contact law, then (when measured) on the engine's own contact, then the stiffness sweep; its
 ``tables`` add each engine's period-doubling slope against the rigid model's, and its
 ``figure`` (a Plotly figure: ``data`` and ``layout``) is the bifurcation diagram, θ at impact
 against the downhill slope.
@@ -25,6 +26,7 @@ from bipedbench.studies.validation.compass import (
 )
 from bipedbench.studies.validation.compass_doubling import BEYOND_DEG, MARGIN_TOL, STEP_DEG
 from bipedbench.studies.validation.compass_map import CONVERGED
+from bipedbench.studies.validation.compass_native import CLEARANCE, NATIVE_FOOT_RADIUS
 from bipedbench.studies.validation.rigid_compass import PUBLISHED, SLOPE_DEG, RigidCompass, RigidCycle
 
 
@@ -36,6 +38,11 @@ def _fmt(v: Any, spec: str = ".4f") -> str:
 
 def _pct(v: Any) -> str:
     return f"{100 * v:+.2f} %" if isinstance(v, (int, float)) and math.isfinite(v) else "—"
+
+
+#: the main table's row order by kind: shared-law cycles, native cycles, the stiffness sweep
+KIND_ORDER = {"cycle": 0, "native": 1, "sweep": 2}
+LABEL = {"cycle": "", "native": " (native)", "sweep": " (sweep)"}
 
 
 def _mults(row: dict[str, Any], n: int = 3) -> str:
@@ -69,22 +76,28 @@ def compass_report_section(results: list[dict[str, Any]] | str | Path | None = N
                 _fmt(c.max_multiplier, ".3f"), "—", _fmt(c.residual, ".1e"), what]
 
     def result(r: dict[str, Any]) -> str:
-        if r.get("status") in ("unavailable", "failed"):
+        if r.get("status") in ("unavailable", "failed", "skipped"):
             return str(r["status"]) + (f": {r['reason']}" if r.get("reason") else "")
         if not r.get("converged"):
-            return f"no periodic gait (residual > {CONVERGED:g})"
+            res, why = r.get("residual"), f" ({r['reason']})" if r.get("reason") else ""
+            if r.get("kind") != "native":
+                return f"no periodic gait (residual > {CONVERGED:g})"
+            if _fmt(res) == "—":  # not one step of the map
+                return "not converged, no step" + why
+            return f"not converged, residual {_fmt(res, '.1e')}{why}"
         return "within the tolerances" if r.get("pass") else "off by more than a tolerance"
 
     rows = [rigid_row("published model (Goswami et al. 1998)", pub, "the yardstick"),
             rigid_row("rigid, exactly this spec", spec_rigid, "rigid model, no engine")]
-    unique = {(r.get("kind") != "cycle", str(r.get("engine")), float(r.get("k") or 0)): r
-              for r in results if r.get("kind") in ("cycle", "sweep")}
+    unique = {(KIND_ORDER[r["kind"]], str(r.get("engine")), float(r.get("k") or 0)): r
+              for r in results if r.get("kind") in KIND_ORDER}
     for _, r in sorted(unique.items(), key=lambda item: item[0]):
         post = r.get("post_rates") or (math.nan, math.nan)
         post_rel = r.get("post_rates_rel") or (None, None)
         rows.append([
-            r.get("engine", "?") + ("" if r.get("kind") == "cycle" else " (sweep)"),
-            _fmt(r.get("k"), ".0e"), _fmt(r.get("period")), _pct(r.get("period_rel")),
+            r.get("engine", "?") + LABEL[r["kind"]],
+            "native" if r["kind"] == "native" else _fmt(r.get("k"), ".0e"),
+            _fmt(r.get("period")), _pct(r.get("period_rel")),
             _fmt(r.get("theta")), _pct(r.get("theta_rel")),
             f"{_fmt(post[0], '.3f')} / {_fmt(post[1], '.3f')}",
             f"{_pct(post_rel[0])} / {_pct(post_rel[1])}",
@@ -104,7 +117,13 @@ def compass_report_section(results: list[dict[str, Any]] | str | Path | None = N
             f"|Δ φ̇| ≤ {100 * POST_TOLERANCE:g} % on an orbit of residual ≤ {CONVERGED:g} (the "
             "largest component of the section state's return error). Sweep rows: the same gait "
             "at other stiffnesses (damping ∝ √k), up to the stiffest one at which dt = 1e-4 "
-            "holds the engine.")
+            "holds the engine. Native rows (bipedbench validate compass --native): the engine's "
+            "own contact (DART's LCP and pymunk's impulses rigid, MuJoCo, PyBullet and Drake "
+            f"compliant, each mapping the scenario's contact its own way), point feet "
+            f"({1e3 * NATIVE_FOOT_RADIUS:g} mm spheres) and, instead of the touchdown rule, the "
+            f"swing foot retracted {1e3 * CLEARANCE:g} mm on its 1 g ankle slide at mid-swing; "
+            "touchdown and lift-off read from the engine's ground force; reported as found, "
+            f"converged only at a residual ≤ {CONVERGED:g}.")
     doubling = [r for r in results if r.get("kind") == "doubling"]
     return {"id": "compass-gait", "title": "Validation: the passive compass gait (published)",
             "note": note, "header": header, "rows": rows,
