@@ -27,6 +27,7 @@ from bipedbench.core.state import NQ, PHI0, X, Z
 from bipedbench.engines.base import (
     Capability,
     ContactSwitches,
+    EngineAdapter,
     FlatFeet,
     SimSetup,
     mode_capability,
@@ -99,7 +100,7 @@ def simulate(
     events: list[tuple[float, int, int]] = []
     status, reason = "walking", None
     wall0 = time.perf_counter()
-    adapter = None
+    adapter: EngineAdapter | None = None
     try:
         why = terrain_unsupported(cls, setup)
         if why is not None:
