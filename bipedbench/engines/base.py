@@ -64,6 +64,7 @@ from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from bipedbench.core.contact import ContactLaw, sample_every
 from bipedbench.core.spec import BipedSpec, ContactParams, Terrain
 
 ContactMode = Literal["shared", "native", "off"]
@@ -200,8 +201,6 @@ class AdapterBase:
         sample), its effective masses to be refreshed at that interval as the driver does; or
         None when the law's stateful touchdown rule has run the whole loop already, through its
         two-foot entry point :meth:`~bipedbench.core.contact.ContactLaw.drive`."""
-        from bipedbench.core.contact import ContactLaw, sample_every
-
         setup = self.setup  # type: ignore[attr-defined]
         law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec)
         every = sample_every(setup.dt)
