@@ -15,24 +15,13 @@ is Newton on F = 0 plus t·(z − z_pred) = 0, so it passes folds of α, which n
 continuation in α cannot. Folds are located where the tangent's α component changes sign.
 Largest |λ|: the eigenvalues of ∂P/∂s, the state block of the same Jacobian.
 
-The swing foot's clearance: below α ≈ 0.119 rad the swing foot of this law scuffs the ground
-at mid-swing (at 0.114 it touches at 35–55 % of the step), a new contact event that makes the
-step map non-smooth (largest |λ| ~1e7). The family therefore uses the compass gait's
-touchdown rule ``ahead`` (a foot out of contact touches down only once it is ahead of the
-other foot), as the published walkers do; the stored 0.2 rad orbit is an orbit of both.
-
-Why A is solved at a constant step length: with A and T_step both held, the orbit folds at
-α ≈ 0.18 rad (its step shrinks from 0.356 m at 0.2 to 0.292 m at 0.1875), so one program
-does not walk every slope; with both free the system is underdetermined.
-
-Measured (stored family): from 0.2 rad down to 0.0952 rad the swing foot lands once per
-step, A rising 1.28 → 3.10 cm, largest |λ| 7.11 → 7.30. At α ≈ 0.0951 the swing foot,
-passing the stance foot under the ground line (ignored until then by ``ahead``), is armed
-with a positive normal force: a scuff at 0.268 s of the 0.697 s step. Just past it the
-branch folds, at α = 0.0949 rad, A = 3.10 cm, and returns to higher slopes as scuffing
-orbits (|λ| 7.3 → 18.9) up to α = 0.1833, where the scuff starts at the ground line and the
-contact sequence changes again (the tangent turns by 0.34 rad however short the step). So
-this family has no orbit below α = 0.0949 rad.
+The family uses the compass gait's touchdown rule ``ahead`` (a foot out of contact touches
+down only once it is ahead of the other foot): with the slope scenario's own rule the swing foot
+scuffs the ground at mid-swing on lower slopes, a contact event that makes the step map
+non-smooth; the stored 0.2 rad orbit is an orbit of both. A is solved at a constant step length
+because with A and T_step both held the orbit folds within a few hundredths of a radian, and
+with both free the system is underdetermined. The measured family and its fold:
+``docs/results.md``.
 
 Regenerate the stored family: ``python -m bipedbench.studies.tuning.family`` (30 s, one process);
 ``bipedbench sweep slope`` plots it beside the basic motion.
@@ -312,9 +301,16 @@ def stored_family() -> dict[str, Any] | None:
     return json.loads(p.read_text()) if p.exists() else None
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    """``python -m bipedbench.studies.tuning.family``: compute the family and store it."""
+    import argparse
+
     from bipedbench.core.io import atomic_write
 
+    argparse.ArgumentParser(
+        prog="python -m bipedbench.studies.tuning.family",
+        description=f"Continue the stored slope orbit in the slope and write {family_path().name} "
+                    "into the package's gait folder (about 30 s).").parse_args(argv)
     fam = slope_family()
     atomic_write(family_path(), lambda p: p.write_text(json.dumps(fam, indent=1)))
     print(f"wrote {family_path()} ({fam['wall_s']:.0f} s)")
