@@ -1,44 +1,8 @@
-"""DART (dartpy 6.20) adapter.
+"""DART (dartpy 6.20) adapter: the model built in code as a ``dartpy.dynamics.Skeleton`` in
+DART's x–y plane (DART y = our z, up), its slides velocity actuators, native contact by DART's
+LCP.
 
-The model, built from the spec in code (``dartpy.dynamics.Skeleton``):
-
-* DART's frame: the model lives in DART's x–y plane, with DART y = our z (up) and gravity
-  along −y. Reason: in dartpy 6.20 ``TranslationalJoint2D.setZXPlane()`` and
-  ``setArbitraryPlane()`` move the joint's transform to the new plane but leave its
-  Jacobian on the default x–y plane (``getRelativeJacobian()`` is unchanged), so gravity
-  and forces along the plane's second axis are silently lost (a body under gravity in the
-  x–z plane does not fall). The default x–y plane is consistent, so the whole model is
-  rotated into it instead: our (x, z) is DART's (x, y); hinges about DART +z.
-* root: a ``TranslationalJoint2D`` (default x–y plane: DOFs x then y = our x, z) carrying
-  the torso point mass (a :data:`POINT_INERTIA` moment: DART warns on a zero one and the
-  body cannot rotate anyway). A ``PlanarJoint`` on a point mass would be ill-conditioned.
-* per leg: a passive ``RevoluteJoint`` hip about DART +z (so a positive angle puts the
-  foot ahead, +x) carrying the thigh; a ``PrismaticJoint`` knee along the leg axis carrying
-  the shank; a ``PrismaticJoint`` ankle along the same axis carrying the foot. Every body
-  frame sits at the hip (the foot's at the foot point), joint axes point down the leg.
-  The foot is a point mass given the tiny moment :data:`POINT_INERTIA` (DART warns on a
-  zero one); the same amount is taken off the shank's own moment so each leg's inertia
-  about the hip is exact.
-* Bodies are created in the order torso, thigh0, thigh1, shank0, shank1, foot0, foot1, so
-  DART's generalized coordinates are exactly ours (x, z, phi0, phi1, knee0, knee1, ankle0,
-  ankle1): ``setPositions``/``getPositions`` need no permutation.
-
-Prescribed slides: ``VELOCITY`` actuators (kinematic joints) commanded
-``(target − position)/dt`` every step. DART integrates semi-implicitly (velocity first,
-then position with the new velocity), so each slide lands on its target to rounding.
-The slide velocity after a step is that mean rate, which differs from the program's
-``target_vel`` by O(a·dt/2) (≈1.5e-4 m/s for the paper's kick at dt = 1e-4).
-
-``world.step(False)``: the default ``step()`` clears commands, joint forces and external
-forces at the end of the step, and with them the force the kinematic slides exerted.
-Every input is therefore overwritten each step instead: the commands, and the foot
-forces with ``setExtForce`` (not ``addExtForce``). Deactivation (sleeping) is switched
-off: it is on by default and may freeze a slow walker (with commands set every step DART
-counts the skeleton as disturbed, so no freeze was seen here; off costs nothing).
-
-Contact: ``shared`` has no collision shapes at all and applies the harness's foot force
-at the foot body's origin (the foot point); ``native`` gives the feet spheres and adds a
-big tilted box as ground (DART's rigid LCP contact, FCL detector); ``off`` has neither.
+How every part of the spec maps onto the engine, and why: ``docs/engines/dart.md``.
 """
 
 from __future__ import annotations

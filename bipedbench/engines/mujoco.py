@@ -1,38 +1,8 @@
-"""MuJoCo adapter (MuJoCo 4, ``discrete`` integrator, one MjModel/MjData per adapter).
+"""MuJoCo adapter (MuJoCo 4, ``discrete`` integrator, one MjModel/MjData per adapter): the
+model of :func:`bipedbench.export.mjcf.to_mjcf`, its slides held by joint equality rows, the
+shared law's forces in ``xfrc_applied``, native contact by floor–foot pairs.
 
-The model is :func:`bipedbench.export.mjcf.to_mjcf` (see its docstring for the bodies):
-planar root = world slides x and z, hip hinges about −y (positive = foot ahead), knee and
-ankle slides along the leg axis, outward positive.
-
-* Integrator: ``discrete`` (MuJoCo ≥ 3.13): semi-implicit Euler whose velocity update and
-  constraint solve are one operation, with each constraint row's spring–damper evaluated at
-  the end of the step.
-* Prescribed slides: one joint equality row per slide whose target (``eq_data[i, 0]``) is set
-  to ``target_pos`` before each step; stiff (1e4/h² per unit mass, no damping, impedance
-  0.9999) so the slide lands on its target to ~1e-11 m every step while the row force
-  (``efc_force``, the first four rows) carries the real load: that is ``joint_forces()``. The
-  slide's velocity at the end of a step is the step's mean rate (target − q)/h, not
-  ``target_vel`` (an O(a·h/2) ≈ 1.5e-4 m/s difference in the walk: a semi-implicit position
-  update cannot hit both). Overwriting the slides' qpos/qvel instead would leave them carrying
-  no load. A ``pid`` servo (high kp, discrete integrator) tracks equally well, to 6e-13 m, but
-  its gain enters the integrator's effective metric and through it the contact regulariser,
-  making the native contact as stiff as the servo and configuration dependent; equality rows
-  do not touch the metric.
-* Joints: no damping, stiffness, armature, friction loss or limits; the hips are passive.
-* Point masses (torso, feet) carry an own inertia of 1e-11 kg m² (MuJoCo refuses a moving
-  body without inertia); the torso never rotates and the feet add 1e-11 relative to a leg.
-* Shared contact: contact is disabled (flag) and no geom collides (contype = conaffinity =
-  0); the foot force goes into ``xfrc_applied`` of each foot body, whose COM is the foot
-  point (so it exerts no torque), before ``mj_step``; it persists for exactly that step.
-* Native contact: explicit floor–foot ``<pair>``s, sphere of ``foot_radius`` against the
-  tilted plane shifted by −radius; see :data:`MujocoEngine.native_mapping` and
-  :func:`bipedbench.export.mjcf.native_contact_params`. GRF from two ``contact`` sensors
-  (``reduce="netforce"``, world frame): the floor's force on each foot, averaged over the step
-  (under ``discrete`` the constraint force is the step's impulse / h).
-* ``fixed_hip``: the model has no root slides; the hip body is welded to the world and
-  ``set_state`` moves it (``body_pos``) to the given (x, z). Its velocity must be zero.
-* Determinism: ``set_state`` starts from ``mj_resetData`` (which clears the solver warmstart),
-  so identical calls give bit-identical runs.
+How every part of the spec maps onto the engine, and why: ``docs/engines/mujoco.md``.
 """
 
 from __future__ import annotations
@@ -57,7 +27,7 @@ from bipedbench.export.mjcf import (
 
 
 class MujocoEngine(AdapterBase):
-    """The biped in MuJoCo; see the module docstring for every mapping."""
+    """The biped in MuJoCo; every mapping: docs/engines/mujoco.md."""
 
     name: ClassVar[str] = "mujoco"
     capabilities: ClassVar[frozenset[str]] = frozenset({

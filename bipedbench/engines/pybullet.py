@@ -1,48 +1,7 @@
-"""PyBullet adapter (Featherstone multibody, one DIRECT client per adapter).
+"""PyBullet adapter (Featherstone multibody, one DIRECT client per adapter): the URDF of
+:func:`bipedbench.export.urdf.to_urdf` on prismatic x and z root slides.
 
-The biped is the URDF of :func:`bipedbench.export.urdf.to_urdf`, loaded with its own
-inertias (``URDF_USE_INERTIA_FROM_FILE``; PyBullet otherwise recomputes them from the
-collision shapes) on a fixed base. The sagittal plane is held by the joints: root =
-prismatic x, prismatic z (the torso mass on the z-slide link, the x-slide link massless, so
-the total is exactly the spec's); per leg a revolute hip about −y and a prismatic knee and
-ankle along the leg axis. Joint values are the state coordinates one to one.
-
-What it takes, each item checked by ``tests/test_engine_pybullet.py`` or the measurements
-reported with it:
-
-* Prescribed slides: ``POSITION_CONTROL`` with positionGain = velocityGain = 1, target
-  velocity **0** and a large force cap. PyBullet's joint motor is a velocity-level
-  constraint row asking for ``v⁺ = kp·(q* − q)/dt + v + kd·(v* − v)``; with kp = kd = 1 and
-  v* = 0 that is ``v⁺ = (q* − q)/dt`` and the semi-implicit position update lands on ``q*``
-  (passing v* would overshoot by v*·dt). So the slide's velocity after a step is the step's
-  mean rate (q* − q)/dt, not ``target_vel`` (an O(a·dt/2) difference). The motor rows of a
-  leg are coupled, and PGS needs ~50 iterations to land them to 1e-15 m.
-* Passive joints (root slides, hips): PyBullet's default velocity motors would lock them;
-  they get ``VELOCITY_CONTROL`` with force 0. With ``fixed_hip`` the two root slides get the
-  position motor instead, held where ``set_state`` put them.
-* Damping: linear/angular damping (PyBullet's default 0.04) and joint damping set to 0.
-* Shared contact: every collision is off (collision filter group/mask 0 on every link, no
-  ground body); the foot force goes in with ``applyExternalForce(..., WORLD_FRAME)`` before
-  each ``stepSimulation`` (PyBullet clears external forces after every step). PyBullet adds
-  the torque (posObj − link COM) × F using the link's *cached* transform, which is one step
-  stale; so posObj is taken from that same cache (``getLinkStates(...,
-  computeForwardKinematics=0)``) and the torque is exactly zero: the force acts at the foot
-  point mass. (Passing the true foot position instead gives a spurious torque of
-  ~F·|v|·dt and a 1e-9 m/s velocity error per step.)
-* Native contact: a sphere of ``foot_radius`` at each foot against a static plane tilted by
-  the slope and shifted by −foot_radius along its normal, so the contact distance equals
-  the shared law's −δ. Foot ``contactStiffness = k``, ``contactDamping = c``; Bullet turns
-  them into per-contact ERP = h·k/(h·k + c), CFM = 1/(h·k + c): an implicit Kelvin–Voigt
-  spring–damper in N/m and N·s/m that never pulls (LCP). The plane gets stiffness 1e30 and
-  damping 0, because Bullet combines stiffness in series and damping by sum. Friction is
-  Coulomb (an LCP box per lateral direction) with the product of both objects'
-  coefficients: foot μ, plane 1. Restitution 0, contactSlop 0, split impulse off. GRF from
-  ``getContactPoints``: normal force × contact normal on the ground (pointing at the foot)
-  + the two lateral friction forces along their directions.
-* Joint forces: ``getJointState(...)[3]``, the motor impulse / dt along the joint axis; the
-  axis points away from the hip, so + = pushing the outer body outward (the contract's sign).
-* Integration is semi-implicit Euler (v then q), exactly the discrete scheme one would write
-  by hand; free fall is z0 − g·dt²·n(n+1)/2, i.e. ½·g·t·dt below the continuous parabola.
+How every part of the spec maps onto the engine, and why: ``docs/engines/pybullet.md``.
 """
 
 from __future__ import annotations
@@ -98,7 +57,7 @@ _MAX_JOINT_VELOCITY = 1.0e6
 
 
 class PybulletEngine(AdapterBase):
-    """The biped in PyBullet; see the module docstring for every mapping."""
+    """The biped in PyBullet; every mapping: docs/engines/pybullet.md."""
 
     name = "pybullet"
     capabilities = frozenset({
@@ -263,7 +222,7 @@ class PybulletEngine(AdapterBase):
             on0 = f0x != 0.0 or f0z != 0.0
             on1 = f1x != 0.0 or f1z != 0.0
             if on0 or on1:
-                # the point PyBullet measures the torque arm from (see the module docstring)
+                # the point PyBullet measures the torque arm from (docs/engines/pybullet.md)
                 ls = pb.getLinkStates(body, self.feet, computeForwardKinematics=0,
                                       physicsClientId=cid)
                 if on0:

@@ -1,49 +1,10 @@
 """pymunk 7 adapter: the model (:mod:`bipedbench.engines.pymunk_model`) stepped, its state read
-back and the shared law's force applied where pymunk applies it.
+back and the shared law's force applied where pymunk applies it (at the end of the step).
 
 Frames and units: pymunk's x, y are our x, z; SI units throughout. Body rows are (angle rad,
 x, y m, vx, vy m/s, w rad/s), in the model's insertion order.
 
-Time stepping. ``space.step(dt)`` first moves every body with its current velocity, then
-solves the velocity constraints at the new positions ("drift, then kick"). Read as
-leapfrog, the velocity pymunk stores is the mid-step velocity v(t + dt/2), which makes the
-scheme second order (exact in free fall) instead of first. So the adapter
-
-* reports v(t_n) as the mean of the stored velocities before and after the last step;
-* turns the state given to :meth:`set_state` into mid-step velocities with a half step
-  (dt/2) taken from x0 − v0·dt/2 on the first :meth:`step`, whose forces it reuses;
-* aims each slide's anchor at the program one step later than the driver's target,
-  l(t_{n+2}) ≈ target_pos + target_vel·dt: the positions a step ends at were fixed by the
-  previous step's velocities, so that is the value the current solve controls (aimed at
-  target_pos itself, the slides lag by one step).
-
-Where the shared law is evaluated. A force set on a body acts only in the kick at the END
-of the step, when every body is at x_{n+1} = x_n + w·dt (already fixed by the stored
-velocity w = v(t_n + dt/2)). So :meth:`foot_state` returns that end-of-step foot position
-and w, not the foot at t_n: the law is evaluated where and when pymunk applies it.
-Evaluated at t_n instead, the force would act one step late, and with the stiff regularized
-friction of a loaded stance foot (μ·F_n/v_eps ≈ 4e4 N·s/m on a few kg, a time constant ~dt)
-the delay makes the scheme ring. (So a recorded shared-mode GRF sample is the law at the foot
-one dt after the sample's state.)
-
-Forces set on a body are cleared by every step, so the foot force is set before each step.
-:meth:`set_state` rebuilds the space, so no warm-start impulse or contact cache of an earlier
-run leaks into the next (determinism; ~1 ms). Per step the adapter talks to pymunk's C library
-directly (``pymunk._chipmunk_cffi.lib``: ``cpSpaceStep``, ``cpPivotJointSetAnchorA``,
-``cpBodySetForce``, on the objects' ``_space``/``_body``/``_constraint`` handles): pymunk's
-Python properties cost ~3 µs a call, which would triple the per-step overhead.
-
-* Shared contact: no collision shapes; the given ground force is the foot body's ``force``
-  (its COM is the foot point).
-* Native contact: the model's foot circles on its ground segment; GRF: each foot's arbiters'
-  ``total_impulse`` / dt (the impulse on the foot).
-* Joint forces: pymunk only reports constraint impulse magnitudes, so the signed slide
-  forces come from each body's momentum balance over the step: the ankle's impulse on the
-  foot is m_f·Δv − m_f·g·dt − (external + contact impulse), the knee's on the shank is
-  m_s·Δv − m_s·g·dt + (the ankle's impulse on the foot), each projected on the leg axis
-  (+ = pushing the outer body away from the hip) and divided by dt.
-* ``fixed_hip``: the torso becomes a kinematic body at rest where :meth:`set_state` put
-  it (its given velocity is ignored and reported as 0).
+How every part of the spec maps onto the engine, and why: ``docs/engines/pymunk.md``.
 """
 
 from __future__ import annotations
@@ -72,7 +33,7 @@ from bipedbench.engines.pymunk_model import (
 
 
 class PymunkEngine(AdapterBase):
-    """The biped in pymunk; see the module docstring for every mapping."""
+    """The biped in pymunk; every mapping: docs/engines/pymunk.md."""
 
     name = "pymunk"
     #: foot_state() is the end-of-step position: the shared force acts one dt after the step's start
@@ -212,7 +173,7 @@ class PymunkEngine(AdapterBase):
 
     def foot_state_flat(self) -> tuple[float, ...]:
         """The feet as the next step's force will find them, as 8 plain floats (p0x, p0z, p1x,
-        p1z, v0x, v0z, v1x, v1z; see the module docstring).
+        p1z, v0x, v0z, v1x, v1z; docs/engines/pymunk.md).
 
         pymunk applies a force in the kick at the END of the step, when each foot is at
         x + w·dt, already fixed by its stored velocity w = v(t + dt/2); so that position and

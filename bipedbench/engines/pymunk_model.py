@@ -3,44 +3,7 @@ batched readers of the bodies and the contacts.
 
 Frames and units: pymunk's x, y are our x, z (the walker's plane); SI units throughout.
 
-Bodies, built from :meth:`BipedSpec.segments`: the torso (a point mass: infinite moment, so it
-never rotates), per leg a thigh and a shank (each half the bar's mass with ``half_bar_inertia``
-about its own COM) and a foot (a point mass: infinite moment). A leg body's local −y axis is the
-leg axis, so its pymunk angle is the leg angle φ. They are added in the order torso, then per leg
-thigh, shank, foot: the rows of :class:`BodyRows` (:data:`TORSO`, :data:`THIGH`, :data:`SHANK`,
-:data:`FOOT`).
-
-Joints (all pymunk constraints, ``error_bias = 0`` = full position correction every step,
-``max_bias = max_force = ∞``):
-
-* hip: ``PivotJoint(torso, thigh)`` at the torso point: passive, frictionless.
-* knee: ``PivotJoint(thigh, shank)`` whose anchor on the thigh sits on the leg axis at the
-  prescribed distance (the adapter moves it every step), plus ``GearJoint(thigh, shank, 0, 1)``
-  holding the shank's angle to the thigh's: together a prescribed prismatic slide.
-* ankle: ``PivotJoint(shank, foot)`` at the foot point, anchor on the shank's axis at the
-  prescribed distance; no rotary constraint, so the leg turns freely about the foot (the
-  foot's infinite moment is harmless: the pivot acts at its COM and exerts no torque).
-
-Settings for SI at dt ~ 1e-4 instead of pymunk's 60 Hz game defaults: solver ``iterations`` =
-:data:`ITERATIONS` (:data:`NATIVE_ITERATIONS` with native contact; more for needle-like leg
-halves, :func:`solver_iterations`), ``damping`` = 1 (none), sleeping off
-(``sleep_time_threshold`` = ∞), ``SolverMode.BASELINE`` (the reproducible scalar solver),
-``collision_slop`` = :data:`COLLISION_SLOP`, ``collision_bias`` from :data:`PENETRATION_TAU`.
-
-Native contact (:data:`NATIVE_MAPPING`): a ``Circle`` of ``foot_radius`` on each foot (both in
-one shape group, so the feet never touch each other) against a static thick ``Segment`` whose
-surface is the ground line shifted by −foot_radius along its normal (a terrain of several
-pieces: one static quadrilateral per piece, its top face the piece so shifted). pymunk's contact is rigid
-(inelastic impulses, penetration removed by pseudo-velocities): no stiffness, no damping. The
-pseudo-velocity moves only the foot; the ankle joint then pulls it back with a real velocity,
-so a fast penetration correction becomes real motion: hence the slow :data:`PENETRATION_TAU`.
-Friction is Coulomb with the product of both shapes' coefficients (foot μ, ground 1);
-elasticity 0 on both. :class:`ContactImpulses` gives each foot's ground force over a step: its
-arbiters' ``total_impulse`` / dt (N).
-
-The readers call pymunk's C library directly (``pymunk._chipmunk_cffi.lib``: the iterators
-behind ``pymunk.batch``, on the space's ``_space`` handle): pymunk's Python properties cost
-~3 µs a call.
+How every part of the spec maps onto the engine, and why: ``docs/engines/pymunk.md``.
 """
 
 from __future__ import annotations

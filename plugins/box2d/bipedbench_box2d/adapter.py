@@ -18,7 +18,7 @@ point) over the step; ``native``, a circle of ``foot_radius`` per foot against a
 whose surface is the ground line shifted by −foot_radius, moved with the frame and re-placed
 under the hip every step (rigid contact: :data:`~bipedbench_box2d.mapping.NATIVE_MAPPING`);
 ``off``, none. ``fixed_hip``: the torso is static where :meth:`set_state` put it. The
-measurements behind these choices are in docs/box2d.md.
+measurements behind these choices are in docs/engines/box2d.md.
 """
 
 from __future__ import annotations

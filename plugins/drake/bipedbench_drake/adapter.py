@@ -1,56 +1,8 @@
-"""Drake (pydrake) adapter: a third-party bipedbench engine registered by entry point only.
+"""Drake (pydrake) adapter: a third-party bipedbench engine registered by entry point only; a
+discrete ``MultibodyPlant`` (time step = dt) in Drake's x–z plane, its slides held by SAP's
+in-plant PD controllers.
 
-The model, built from the spec in code as a discrete ``MultibodyPlant`` (time step = dt):
-
-* Drake's frame: the model lives in Drake's x–z plane (z up, gravity −z set from the spec);
-  every joint moves in that plane, so no plane constraint is needed.
-* root: ``PrismaticJoint`` "x" (world → a massless carrier body) then ``PrismaticJoint`` "z"
-  (carrier → torso). The torso is a point mass at the hip (zero rotational inertia: it is
-  carried by two slides and never rotates). A ``PlanarJoint`` would add a torso rotation
-  with no inertia.
-* per leg: a passive ``RevoluteJoint`` hip about Drake −y (a positive angle puts the foot
-  ahead, +x, with z up) carrying the thigh; a ``PrismaticJoint`` knee along the leg axis
-  (thigh frame −z, outward positive) carrying the shank; a ``PrismaticJoint`` ankle along
-  the same axis carrying the foot, whose parent frame is a ``FixedOffsetFrame`` s0 down the
-  shank. Every body frame sits at the hip (the foot's at the foot point). Thigh and shank
-  carry ``half_bar_inertia`` about the out-of-plane axes (Ixx = Iyy; Izz = 0, a thin rod);
-  the foot is an exact point mass (Drake accepts a zero inertia here). No joint damping,
-  limits, rotor inertia or friction.
-* Drake orders the generalized coordinates depth-first (x, z, phi0, knee0, ankle0, phi1, …);
-  the adapter permutes to bipedbench's order with precomputed index arrays.
-
-Prescribed slides: four ``JointActuator`` s with PD gains inside the plant
-(``set_controller_gains``), solved implicitly by SAP together with the dynamics; each step
-the desired state (target_pos, target_vel) at the end of the step is fixed on the
-desired-state input port. The gains are set so high (:data:`KP`, :data:`KD`) that SAP clamps
-them to its "near-rigid" limit (β = 0.1, time scale 0.1·dt, hard-coded in
-``SapPdControllerConstraint``), i.e. the stiffest slide it can solve: it lands within
-~1e-9 m of its target each step. ``joint_forces()`` is the net-actuation output port (the
-PD force, positive pushing outward). Because the PD controller is part of the SAP problem,
-every discrete contact approximation used here is SAP-family (TAMSI does not support
-in-plant PD).
-
-Stepping: ``ExecuteForcedEvents`` on the plant (or the diagram in native mode) performs
-exactly one discrete update (semi-implicit Euler + SAP), with no Simulator and no event
-timing. Output ports are sampled (``use_sampled_output_ports``), so contact results and net
-actuation read after a step are those of that step.
-
-Contact:
-
-* ``shared``: no collision geometry at all; the harness's foot force enters through
-  ``get_applied_spatial_force_input_port`` as an ``ExternallyAppliedSpatialForce`` on each
-  foot body at its origin (the foot point), world frame, fixed for the step.
-* ``native``: a SceneGraph, Drake's compliant point contact (``ContactModel.kPoint``) with
-  the SAP approximation, whose normal law is the linear Kelvin–Voigt model
-  F_n = (k·δ − τ·k·v_n)₊ evaluated implicitly: with τ = c/k it is the spec's law. A sphere of
-  ``foot_radius`` centred on each foot point, and a world ``HalfSpace`` tilted by α and
-  shifted by −foot_radius along its normal; see :data:`DrakeEngine.native_mapping`. The
-  per-foot GRF is the sum of the point-pair forces on each foot from the contact-results
-  port.
-* ``off``: no geometry, no forces.
-
-``fixed_hip``: the root slides are locked (``Joint.Lock``) at the (x, z) ``set_state`` gave;
-their velocity must be zero.
+How every part of the spec maps onto the engine, and why: ``docs/engines/drake.md``.
 """
 
 from __future__ import annotations
@@ -137,7 +89,7 @@ def _rod(mass: float, below_hip: float, inertia: float) -> SpatialInertia:
 
 
 class DrakeEngine(AdapterBase):
-    """The biped as a discrete Drake MultibodyPlant; see the module docstring."""
+    """The biped as a discrete Drake MultibodyPlant; every mapping: docs/engines/drake.md."""
 
     name: ClassVar[str] = "drake"
     capabilities: ClassVar[frozenset[str]] = frozenset({
