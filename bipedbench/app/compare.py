@@ -84,6 +84,11 @@ def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
     return {**row, "cached": False, "folder": str(folder)}, payload
 
 
+def _task(kind: str, *args: Any) -> Any:
+    """One worker's job of the comparison: a ``trial`` or a ``determinism`` measurement."""
+    return (_trial if kind == "trial" else _determinism)(*args)
+
+
 def _determinism(engine: str, contact: str, out: str, force: bool) -> dict[str, Any]:
     """Two identical short runs of the level gait, compared bit for bit (measured, then cached
     with the trials: the key covers the engine's version)."""
@@ -268,10 +273,19 @@ def compare(
     rows: list[dict[str, Any]] = []
     payloads: dict[str, dict[str, Any]] = {}
     workers = workers or default_workers()
-    tasks = [(e, s, overrides, c, duration, str(out), force, gait) for e, s, c in jobs]
-    outcomes = run_tasks(_trial, tasks, workers, timeout, executor, scheduler)
+    det_jobs = [(e, c) for e in runnable for c in modes if not (e == "reference" and c != "shared")]
+    # one queue: the trials, then the short determinism runs, which fill the workers' tail
+    tasks = [("trial", e, s, overrides, c, duration, str(out), force, gait) for e, s, c in jobs]
+    tasks += [("determinism", e, c, str(out), force) for e, c in det_jobs]
+    outcomes = run_tasks(_task, tasks, workers, timeout, executor, scheduler)
     folders: list[Path] = []
-    for index, status, value in tqdm(outcomes, total=len(tasks), desc="compare", unit="trial"):
+    determinism = []
+    for index, status, value in tqdm(outcomes, total=len(tasks), desc="compare", unit="run"):
+        if index >= len(jobs):
+            e, c = det_jobs[index - len(jobs)]
+            determinism.append(value if status == "ok" else
+                               {"engine": e, "contact": c, "identical": None, "detail": value})
+            continue
         e, s, c = jobs[index]
         if status == "ok":
             row, payload = value
@@ -281,14 +295,6 @@ def compare(
             payload = {}
         rows.append(row)
         payloads[trial_key(row)] = payload
-    det_jobs = [(e, c) for e in runnable for c in modes if not (e == "reference" and c != "shared")]
-    determinism = []
-    det_tasks = [(e, c, str(out), force) for e, c in det_jobs]
-    for index, status, value in run_tasks(_determinism, det_tasks, workers, timeout, executor,
-                                          scheduler):
-        e, c = det_jobs[index]
-        determinism.append(value if status == "ok" else
-                           {"engine": e, "contact": c, "identical": None, "detail": value})
     determinism.sort(key=lambda d: (d["engine"], d["contact"]))
     for name, reason in skipped.items():
         rows.append({"engine": name, "scenario": None, "contact": None, "status": "unavailable",
