@@ -218,7 +218,8 @@ def test_cycle_gait_file_starts_a_run_on_the_cycle(tmp_path, scen, published):
     starts the run at mid-swing on it, its clock at the engine's step period."""
     from bipedbench.reports.steps import orbit_section
     from bipedbench.scenarios.scenario import _content_mismatch, read_gait_file, with_tuned_gait
-    from bipedbench.studies.validation.compass import available_engines, store_cycle_gaits
+    from bipedbench.studies.validation.compass import available_engines
+    from bipedbench.studies.validation.compass_gaits import store_cycle_gaits
 
     if "mujoco" not in available_engines(("mujoco",)):
         pytest.skip("mujoco not installed")
@@ -301,8 +302,10 @@ def test_engine_route_brackets_and_interpolates_the_flip(monkeypatch):
     monkeypatch.setattr(cd, "RigidBranch", lambda model: OneCycle())
     monkeypatch.setattr(cd, "period_doubling_slope", lambda **kw: (4.4, cycle))
     doubles = True
+    passed = []  # the finder's keyword arguments: the route's central and contact reach it
 
-    def stand_in(engine, scen, s0, steps=1, **_):
+    def stand_in(engine, scen, s0, steps=1, **kw):
+        passed.append((kw.get("central", False), kw.get("contact", "shared")))
         x = -math.degrees(scen.ground.slope) - 4.1
         ms = ([complex(-0.5, 0.3), complex(-0.5, -0.3)] if x < 0 or not doubles
               else [complex(-0.9 - x - 3 * x * x), complex(-0.2)])
@@ -321,6 +324,10 @@ def test_engine_route_brackets_and_interpolates_the_flip(monkeypatch):
     assert len(slopes) <= 4 + 2 + cd.REFINE
     assert row["period_two"]["slope_deg"] == pytest.approx(4.1 + x + cd.BEYOND_DEG, abs=1e-3)
     assert row["period_two"]["converged"]
+    assert set(passed) == {(False, "shared")}
+    passed.clear()
+    assert cd.engine_route("analytic", base, central=True, contact="native")["status"] == "ok"
+    assert set(passed) == {(True, "native")} and len(passed) == len(slopes) + 1
     doubles = False
     row = cd.engine_route("analytic", base)
     assert row["status"] == "failed" and "no period doubling" in row["reason"]
@@ -423,6 +430,28 @@ def test_chord_newton_finds_a_fixed_point_and_its_jacobian():
     assert bad.reason == "step map failed: test" and bad.pu is None and bad.residual == math.inf
 
 
+def test_central_jacobian_is_exact_on_a_quadratic_map():
+    """The multipliers' central differences (``find_engine_cycle(central=True)``) on the
+    quadratic map above: exact (rounding only) even with a step of 1e-2, where forward
+    differences are off by half the step."""
+    from bipedbench.analysis.orbit import central_jacobian, forward_jacobian
+
+    rng = np.random.default_rng(3)
+    A = 0.3 * rng.normal(size=(4, 4))
+    c = np.array([0.1, -0.2, 0.3, 0.05])
+
+    def P(u):
+        d = u - c
+        return c + A @ d + 0.5 * d * d
+
+    u = c + np.array([0.02, -0.01, 0.03, 0.0])
+    steps = np.full(4, 1e-2)
+    exact = A + np.diag(u - c)
+    assert np.allclose(central_jacobian(P, u, steps), exact, atol=1e-12)
+    fwd = forward_jacobian(lambda U: np.array([P(v) for v in U]), u, P(u), steps)
+    assert np.allclose(fwd, exact + np.diag(steps / 2), atol=1e-12)
+
+
 def test_clearance_program_retracts_only_the_swing_foot():
     """The native map's clearance: the swing leg's ankle (leg 0) retracted by CLEARANCE at the
     window's middle, zero with its rate outside and at the ends; rates and accelerations the
@@ -476,6 +505,24 @@ def test_mujoco_native_contact_finds_the_passive_gait(scen, published):
     assert cyc.theta == pytest.approx(rigid.theta, rel=0.003)
     assert cyc.period != pytest.approx(rigid.period, rel=1e-3)  # not the shared law's cycle
     assert 0 < cyc.impact_duration < 0.02 and cyc.max_multiplier < 1
+
+
+@pytest.mark.slow
+def test_dart_rigid_contact_has_the_rigid_multipliers_by_central_differences(scen):
+    """DART's rigid LCP contact: its cycle's chord Jacobian, taken ~1e-3 from the cycle, puts
+    the complex pair 0.15 and the third multiplier 0.35 from the rigid ones (measured); a
+    central-difference Jacobian at the cycle puts all three within 0.008 (bound 0.02) of the
+    spec's rigid multipliers."""
+    from bipedbench.studies.validation.compass import available_engines, multiplier_gap
+
+    if "dart" not in available_engines(("dart",)):
+        pytest.skip("dart not installed")
+    rigid = RigidCompass.from_spec(scen.body, scen.ground.slope).limit_cycle()
+    cyc = find_engine_cycle("dart", scen, seed_section(rigid, scen), contact="native",
+                            central=True)
+    assert cyc.converged, (cyc.reason, cyc.history)
+    assert multiplier_gap({"multipliers": cyc.multipliers}, rigid) < 0.02
+    assert cyc.evaluations >= len(cyc.history) + 12  # the 12 central differences
 
 
 def test_report_section_lists_native_rows_beside_the_shared_ones():

@@ -135,6 +135,18 @@ def forward_jacobian(F: Callable[[np.ndarray], np.ndarray], z: np.ndarray, f0: n
     return (np.asarray(F(z[None, :] + np.diag(steps))) - f0[None, :]).T / steps[None, :]
 
 
+def central_jacobian(P: Callable[[np.ndarray], np.ndarray], u: np.ndarray,
+                     steps: np.ndarray) -> np.ndarray:
+    """∂P/∂u (len(P(u)), len(u)) by central differences: column j is
+    (P(u + steps[j]·e_j) − P(u − steps[j]·e_j)) / (2·steps[j]), one point at a time (2n calls)."""
+    cols = []
+    for j, h in enumerate(steps):
+        e = np.zeros(len(u))
+        e[j] = h
+        cols.append((P(u + e) - P(u - e)) / (2 * h))
+    return np.column_stack(cols)
+
+
 @dataclass
 class ChordResult:
     """The outcome of :func:`chord_newton`: its best iterate and how it got there."""
@@ -296,5 +308,5 @@ def solve_orbit(stepmap: StepMap, s0: np.ndarray, free: Sequence[str] = (), tol:
                  theta_td=q["theta_td"], imposed=impose)
 
 
-__all__ = ["IMPOSABLE", "MIN_ADVANCE", "ChordResult", "Orbit", "check_imposed", "chord_newton",
-           "forward_jacobian", "multipliers", "residual_batch", "solve_orbit"]
+__all__ = ["IMPOSABLE", "MIN_ADVANCE", "ChordResult", "Orbit", "central_jacobian", "check_imposed",
+           "chord_newton", "forward_jacobian", "multipliers", "residual_batch", "solve_orbit"]

@@ -24,10 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from bipedbench.core.spec import spec_hash
-from bipedbench.core.state import PHI0, PHI1, X, Z
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import entries, get_engine
 from bipedbench.scenarios.scenario import Scenario, load_scenario
@@ -36,8 +33,6 @@ from bipedbench.studies.validation.compass_doubling import engine_route, rigid_r
 from bipedbench.studies.validation.compass_map import (
     FD_STEPS,
     HORIZON,
-    SECTION,
-    EngineCompassMap,
     find_engine_cycle,
     seed_section,
 )
@@ -354,92 +349,3 @@ def run_compass_validation(engines=None, out_dir: str | Path = "reports",
     (out_dir / "compass.json").write_text(json.dumps(out, indent=1, default=float))
     return rows
 
-
-#: steps of a continuous run from an engine's cycle before a stored gait's start, and the steps
-#: after it whose mean period is the gait's clock: a run's touchdowns fall between the engine's
-#: time steps, so its period is its own (~dt/2 longer than the step map's, measured)
-GAIT_SETTLE, GAIT_AVERAGE = 4, 24
-GAIT_COMMAND = ("bipedbench validate compass --out reports && "
-                "python -m bipedbench.studies.validation.compass reports")
-
-
-def touchdown_times(rec: Any, normal: np.ndarray) -> list[tuple[float, int]]:
-    """(t s, foot) of every sample where a foot's normal force becomes positive, in order."""
-    fn = rec.grf @ normal
-    return sorted((float(rec.t[i]), leg) for leg in (0, 1)
-                  for i in np.nonzero((fn[1:, leg] > 0) & (fn[:-1, leg] <= 0))[0] + 1)
-
-
-def walk_start(engine: str, scen: Scenario, s: np.ndarray, period: float,
-               steps: int = GAIT_SETTLE, average: int = GAIT_AVERAGE
-               ) -> tuple[float, np.ndarray, np.ndarray]:
-    """Where a run on an engine's cycle starts: a continuous run from the cycle's section state
-    s (``period`` s per step), ``steps`` steps in, at mid-swing after a touchdown of leg 1 (a
-    point of the engine's time grid). Returns the run's mean step period over the ``average``
-    steps after it (s) and that (q, qd)."""
-    from bipedbench.scenarios.driver import run
-
-    mp = EngineCompassMap(engine, scen)
-    rec = run(engine, scen, "shared", initial=mp.state(s),
-              duration=(steps + average + 3) * period, stop_on_fall=False, record_dt=scen.dt)
-    tds = touchdown_times(rec, mp.n)
-    start = steps + 1 - steps % 2  # leg 1's touchdowns are the odd ones (t = 0's is not listed)
-    if len(tds) <= start + average:
-        raise RuntimeError(f"{engine} left its compass-gait cycle: {rec.status} {rec.reason}")
-    mean = (tds[start + average][0] - tds[start][0]) / average
-    i = int(np.searchsorted(rec.t, tds[start][0] + 0.5 * mean))
-    return mean, rec.q[i], rec.qd[i]
-
-
-def cycle_gait_tables(row: dict[str, Any], scen: Scenario | None = None,
-                      steps: tuple[int, int] = (GAIT_SETTLE, GAIT_AVERAGE)) -> dict[str, dict[str, Any]]:
-    """A gait file's tables (``bipedbench tune``'s format) for one engine's cycle row: the
-    scenario's passive gait with T_step = the engine's step period (the clock of the per-step
-    table's section: the legs' lengths do not move), its contact law and ground, and an [orbit]
-    that starts at mid-swing on the cycle (:func:`walk_start` with ``steps``);
-    ``touchdown_section`` is the cycle's section state of :class:`EngineCompassMap`."""
-    scen = scen or scenario_at(row["k"])
-    period, q0, qd0 = walk_start(row["engine"], scen, np.array(row["s"]), row["period"], *steps)
-    nx, nz = scen.ground.normal
-    mult = [complex(*m) for m in row.get("multipliers") or []]
-    orbit = {
-        "engine": row["engine"], "contact": "shared", "dt": scen.dt,
-        "residual": row["residual"], "converged": bool(row["converged"]),
-        "multipliers_re": [m.real for m in mult], "multipliers_im": [m.imag for m in mult],
-        "max_multiplier": row["max_multiplier"], "stable": bool(row["max_multiplier"] < 1),
-        "period_s": period, "theta_rad": row["theta"], "advance_m": row["step_length"],
-        "section_names": ["h", "phi0", "phi1", "xd", "zd", "phi0d", "phi1d"],
-        "section": [float(q0[X] * nx + q0[Z] * nz), *map(float, q0[[PHI0, PHI1]]),
-                    *map(float, qd0[[X, Z, PHI0, PHI1]])],
-        "touchdown_section_names": list(SECTION), "touchdown_section": [float(v) for v in row["s"]],
-        "q0": [float(v) for v in q0], "qd0": [float(v) for v in qd0], "command": GAIT_COMMAND,
-    }
-    return {"gait": {**asdict(scen.gait), "T_step": period}, "contact": asdict(scen.contact),
-            "ground": {"slope": scen.ground.slope}, "orbit": orbit}
-
-
-def store_cycle_gaits(rows: list[dict[str, Any]], folder: Path | None = None,
-                      steps: tuple[int, int] = (GAIT_SETTLE, GAIT_AVERAGE)) -> list[Path]:
-    """Write ``compass-gait-<engine>-shared.toml`` for every converged cycle row at the
-    scenario's stiffness (into the package's gait folder by default; ``steps`` as in
-    :func:`cycle_gait_tables`); returns the paths."""
-    from bipedbench.scenarios.gait_file import gait_toml, gaits_dir
-
-    base = load_scenario(SCENARIO)
-    folder = folder or gaits_dir()
-    paths = []
-    for row in rows:
-        if row.get("kind") != "cycle" or not row.get("converged") or row.get("k") != base.contact.k:
-            continue
-        path = folder / f"{SCENARIO}-{row['engine']}-shared.toml"
-        comments = [f"passive compass-gait cycle: engine {row['engine']}, shared contact "
-                    "(touchdown section; bipedbench.studies.validation.compass)",
-                    f"regenerate: {GAIT_COMMAND}"]
-        path.write_text(gait_toml(cycle_gait_tables(row, base, steps), comments), encoding="utf-8")
-        paths.append(path)
-    return paths
-
-
-if __name__ == "__main__":  # store the cycles of a finished `bipedbench validate compass --out DIR`
-    for written in store_cycle_gaits(json.loads((Path(sys.argv[1]) / "compass.json").read_text())["rows"]):
-        print(f"wrote {written}")

@@ -156,11 +156,14 @@ def linear_zero(a: tuple[float, float], b: tuple[float, float]) -> float:
     return a[0] + (b[0] - a[0]) * a[1] / (a[1] - b[1])
 
 
-def engine_route(engine: str, base: Scenario) -> dict[str, Any]:
+def engine_route(engine: str, base: Scenario, central: bool = False,
+                 contact: str = "shared") -> dict[str, Any]:
     """One engine's period-doubling route at ``base``'s contact: ``slope_deg`` (where it
     doubles), ``points`` (every period-one cycle solved: slope, θ, margin, …) and
     ``period_two`` (the cycle ``BEYOND_DEG`` past it). ``status`` "ok", or why not, in
-    ``reason``."""
+    ``reason``. ``central``: each cycle's multipliers (so its flip margin) from a
+    central-difference Jacobian at the cycle, not the chord one; ``contact``: the step map's
+    ("shared" or "native", :class:`~bipedbench.studies.validation.compass_map.EngineCompassMap`)."""
     wall0 = time.perf_counter()
     rigid = RigidBranch(lambda a: RigidCompass.from_spec(base.body, a))
     solved: dict[float, EngineCycle] = {}
@@ -178,7 +181,8 @@ def engine_route(engine: str, base: Scenario) -> dict[str, Any]:
 
     def solve(deg: float) -> tuple[float, float]:
         nonlocal evals
-        c = find_engine_cycle(engine, slope_scenario(base, deg), seed(deg))
+        c = find_engine_cycle(engine, slope_scenario(base, deg), seed(deg), central=central,
+                              contact=contact)
         evals += c.evaluations
         if not c.converged:
             raise RuntimeError(f"no period-one cycle at {deg:g}°: {c.reason or c.residual}")
@@ -213,7 +217,7 @@ def engine_route(engine: str, base: Scenario) -> dict[str, Any]:
         d2 = deg + BEYOND_DEG
         c2 = find_engine_cycle(engine, slope_scenario(base, d2), seed(d2) + offset,
                                settle=PERIOD_TWO_ITERATIONS[0], newton=PERIOD_TWO_ITERATIONS[1],
-                               steps=2)
+                               steps=2, central=central, contact=contact)
         evals += c2.evaluations
         split = abs(c2.thetas[0] - c2.thetas[1]) if len(c2.thetas) == 2 else math.nan
         row["period_two"] = {"slope_deg": d2, "thetas": c2.thetas, "residual": c2.residual,

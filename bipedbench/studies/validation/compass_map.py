@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import brentq
 
-from bipedbench.analysis.orbit import chord_newton, forward_jacobian
+from bipedbench.analysis.orbit import central_jacobian, chord_newton, forward_jacobian
 from bipedbench.core.contact import normal_terms
 from bipedbench.core.errors import Unsupported
 from bipedbench.core.state import NQ, PHI0, PHI1, X, Z
@@ -355,15 +355,17 @@ def fd_steps(u: np.ndarray, fd: tuple[float, float, float] = FD_STEPS,
 def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: float = 1e-10,
                       settle: int = 8, newton: int = 8, horizon: float = HORIZON,
                       fd: tuple[float, float, float] = FD_STEPS, multipliers: bool = True,
-                      verbose: bool = False, steps: int = 1, contact: str = "shared"
-                      ) -> EngineCycle:
+                      verbose: bool = False, steps: int = 1, contact: str = "shared",
+                      central: bool = False) -> EngineCycle:
     """The periodic gait of ``steps`` steps in ``engine``, a fixed point of the step map
     composed ``steps`` times (P): up to ``settle`` iterations of P (until the residual is below
     ``SETTLED``), then up to ``newton`` chord-Newton steps on the 6 reduced section
     coordinates: one forward-difference Jacobian (6 evaluations of P), refreshed only when an
     iteration shrinks the residual by less than ``CHORD_RATE``. The Floquet multipliers (of P)
     are the eigenvalues of the last Jacobian (6; the seventh, across the section, is 0), when
-    ``multipliers``; ``newton = 0`` iterates the map only. ``contact``: the map's
+    ``multipliers``, or (``central``) of a central-difference Jacobian at the best iterate (12
+    more evaluations: the chord one may be taken up to ``SETTLED`` away from the cycle, which
+    moves a multiplier near −1 by ~0.05); ``newton = 0`` iterates the map only. ``contact``: the map's
     (:class:`EngineCompassMap`). The iteration is :func:`bipedbench.analysis.orbit.chord_newton`."""
     wall0 = time.perf_counter()
     mp = EngineCompassMap(engine, scenario, horizon, contact)
@@ -399,7 +401,9 @@ def find_engine_cycle(engine: str, scenario: Scenario, s0: np.ndarray, tol: floa
     maxm = math.nan
     if out is not None and multipliers:
         try:
-            if J is None:
+            if central:
+                J = central_jacobian(P, u, fd_steps(u, fd, native))
+            elif J is None:
                 J = forward_jacobian(lambda U: np.array([P(v) for v in U]), u, res.pu,
                                      fd_steps(u, fd, native))
             ev = np.linalg.eigvals(J)
