@@ -24,11 +24,10 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 
 import bipedbench
 from bipedbench.reports.paper import claims
-from bipedbench.reports.tolerances import PAPER, SUMMARY_METRICS, VS_REFERENCE, Metric, judge
+from bipedbench.reports.tolerances import METRICS, PAPER, SUMMARY_METRICS, VS_REFERENCE, Metric, judge
 
 REFERENCE = "reference"
 #: metrics of PAPER that are not summary columns
-EXTRA_METRICS = {m.name: m for m in (Metric("steps_total", "continuous steps", "steps"),)}
 #: the human vertical GRF features (PAPER) and the % of stance each is taken over
 HUMAN_GRF = (("grf_loading_bw", 10, 40), ("grf_valley_bw", 35, 65), ("grf_pushoff_bw", 60, 90))
 #: sweep column -> axis title with its unit
@@ -238,7 +237,7 @@ def metric_tables(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def _metric(name: str) -> Metric:
     """The label and unit of a summary or PAPER metric."""
-    return next((m for m in SUMMARY_METRICS if m.name == name), None) or EXTRA_METRICS[name]
+    return METRICS[name]
 
 
 def _range(values: list[float]) -> str | None:

@@ -20,20 +20,11 @@ import pandas as pd
 
 from bipedbench.core.state import ANKLE0, KNEE0, PHI0, PHI1, X, Z
 from bipedbench.reports.steps import find_steps, step_table
+from bipedbench.reports.tolerances import METRICS
 from bipedbench.scenarios.recording import Recording
 
-#: headline metric -> the step-table column it is the steady median of
-HEADLINE: dict[str, str] = {
-    "step_period_s": "period_s", "step_length_m": "length_m", "speed_mps": "speed_mps",
-    "theta_td_rad": "theta_td_rad", "duty_factor": "duty_factor",
-    "double_support_fraction": "double_support_fraction",
-    "grf_impact_bw": "grf_impact_bw", "grf_loading_bw": "grf_loading_bw",
-    "grf_valley_bw": "grf_valley_bw", "grf_pushoff_bw": "grf_pushoff_bw",
-    "grf_impact_n_bw": "grf_impact_n_bw", "grf_loading_n_bw": "grf_loading_n_bw",
-    "grf_valley_n_bw": "grf_valley_n_bw", "grf_pushoff_n_bw": "grf_pushoff_n_bw",
-    "bounces_per_step": "bounces_per_step", "work_positive_j": "work_positive_j",
-    "cost_of_transport": "cost_of_transport",
-}
+#: headline metric -> the step-table column it is the steady median of (from the one registry)
+HEADLINE: dict[str, str] = {m.name: m.column for m in METRICS.values() if m.column is not None}
 
 
 def _median_spread(values: pd.Series) -> tuple[float | None, float | None]:

@@ -1,4 +1,5 @@
-"""The one table a report judges results by: tolerances against the reference and the paper.
+"""The metric registry (key, label, unit, step-table column, tolerance against the reference)
+and the paper's targets: the one table a report judges results by.
 
 Every headline metric of a trial is a median over its steady steps (see
 :mod:`bipedbench.reports.steps`); ``<metric>_spread`` beside it is the interquartile range over
@@ -24,33 +25,54 @@ class Target:
 
 @dataclass(frozen=True)
 class Metric:
-    """A headline metric: its row key, label and unit."""
+    """A metric of a trial's result row: its key, label and unit; the step-table column it is
+    the steady median of (None: not a step median); its tolerance against the reference solver
+    (same scenario, shared contact law: (tol, "rel" | "abs"), None: not judged against it); and
+    whether the summary table shows it."""
 
     name: str
     label: str
     unit: str
+    column: str | None = None
+    vs_reference: tuple[float, str] | None = None
+    summary: bool = True
 
 
-#: metric -> tolerance against the reference solver (same scenario, shared contact law).
-#: Shared-mode engines agree per steady step to ~2e-4 in period and length; the tolerances
-#: leave room for the engines' first-order time stepping (dt = 1e-4 s), no more.
-VS_REFERENCE: dict[str, tuple[float, str]] = {
-    "step_period_s": (1e-3, "rel"),
-    "step_length_m": (1e-3, "rel"),
-    "speed_mps": (2e-3, "rel"),
-    "theta_td_rad": (1e-3, "abs"),
-    "duty_factor": (5e-3, "abs"),
-    "double_support_fraction": (5e-3, "abs"),
+#: every metric, in the order the result rows and the summary table list them. The tolerances
+#: against the reference: shared-mode engines agree per steady step to ~2e-4 in period and
+#: length; the tolerances leave room for the engines' first-order time stepping (dt = 1e-4 s),
+#: no more.
+METRICS: dict[str, Metric] = {m.name: m for m in (
+    Metric("step_period_s", "step period", "s", "period_s", (1e-3, "rel")),
+    Metric("step_length_m", "step length", "m", "length_m", (1e-3, "rel")),
+    Metric("speed_mps", "speed", "m/s", "speed_mps", (2e-3, "rel")),
+    Metric("theta_td_rad", "θ at touchdown", "rad", "theta_td_rad", (1e-3, "abs")),
+    Metric("duty_factor", "duty factor", "–", "duty_factor", (5e-3, "abs")),
+    Metric("double_support_fraction", "double support", "of stride", "double_support_fraction",
+           (5e-3, "abs")),
     # a fixed-step engine overshoots the Kelvin–Voigt touchdown jump at first order in dt:
     # +1.1 % at dt = 1e-4 s (docs/metrics.md); continuous laws agree to ~1e-4
-    "grf_impact_bw": (2e-2, "rel"),
-    "grf_loading_bw": (1e-2, "rel"),
-    "grf_valley_bw": (1e-2, "rel"),
-    "grf_pushoff_bw": (1e-2, "rel"),
-    "bounces_per_step": (0.5, "abs"),
-    "work_positive_j": (2e-2, "rel"),
-    "cost_of_transport": (2e-2, "rel"),
-}
+    Metric("grf_impact_bw", "GRF impact peak", "BW", "grf_impact_bw", (2e-2, "rel")),
+    Metric("grf_loading_bw", "GRF loading peak", "BW", "grf_loading_bw", (1e-2, "rel")),
+    Metric("grf_valley_bw", "GRF mid-stance valley", "BW", "grf_valley_bw", (1e-2, "rel")),
+    Metric("grf_pushoff_bw", "GRF push-off peak", "BW", "grf_pushoff_bw", (1e-2, "rel")),
+    Metric("grf_impact_n_bw", "normal GRF impact peak", "BW", "grf_impact_n_bw", summary=False),
+    Metric("grf_loading_n_bw", "normal GRF loading peak", "BW", "grf_loading_n_bw", summary=False),
+    Metric("grf_valley_n_bw", "normal GRF mid-stance valley", "BW", "grf_valley_n_bw",
+           summary=False),
+    Metric("grf_pushoff_n_bw", "normal GRF push-off peak", "BW", "grf_pushoff_n_bw",
+           summary=False),
+    Metric("bounces_per_step", "bounces per step", "–", "bounces_per_step", (0.5, "abs")),
+    Metric("work_positive_j", "slide work per step", "J", "work_positive_j", (2e-2, "rel")),
+    Metric("cost_of_transport", "cost of transport", "–", "cost_of_transport", (2e-2, "rel")),
+    Metric("rtf", "real-time factor", "sim s / wall s"),
+    Metric("steps_total", "continuous steps", "steps", summary=False),
+)}
+
+#: metric -> its tolerance against the reference solver (the judged metrics of METRICS)
+VS_REFERENCE: dict[str, tuple[float, str]] = {
+    m.name: m.vs_reference for m in METRICS.values() if m.vs_reference is not None}
+
 
 #: metric -> the paper's (or the gait literature's) value
 PAPER: dict[str, Target] = {
@@ -65,23 +87,8 @@ PAPER: dict[str, Target] = {
     "grf_pushoff_bw": Target(1.15, 0.15, "abs", "human vertical GRF push-off peak 1.0–1.3 BW (Keller 1996)"),
 }
 
-#: the summary table's columns, in order
-SUMMARY_METRICS: tuple[Metric, ...] = (
-    Metric("step_period_s", "step period", "s"),
-    Metric("step_length_m", "step length", "m"),
-    Metric("speed_mps", "speed", "m/s"),
-    Metric("theta_td_rad", "θ at touchdown", "rad"),
-    Metric("duty_factor", "duty factor", "–"),
-    Metric("double_support_fraction", "double support", "of stride"),
-    Metric("grf_impact_bw", "GRF impact peak", "BW"),
-    Metric("grf_loading_bw", "GRF loading peak", "BW"),
-    Metric("grf_valley_bw", "GRF mid-stance valley", "BW"),
-    Metric("grf_pushoff_bw", "GRF push-off peak", "BW"),
-    Metric("bounces_per_step", "bounces per step", "–"),
-    Metric("work_positive_j", "slide work per step", "J"),
-    Metric("cost_of_transport", "cost of transport", "–"),
-    Metric("rtf", "real-time factor", "sim s / wall s"),
-)
+#: the summary table's rows, in order
+SUMMARY_METRICS: tuple[Metric, ...] = tuple(m for m in METRICS.values() if m.summary)
 
 
 def _finite(x: object) -> bool:
