@@ -400,12 +400,9 @@ def test_report_has_the_doubling_table_and_bifurcation_figure():
     assert stable["x"] == [3, 4] and unstable["x"] == [5]
 
 
-def test_chord_newton_finds_a_fixed_point_and_its_jacobian():
-    """The shared solver on an analytic map P(u) = c + A(u − c) + (u − c)²/2: it settles,
-    then converges to c; its last Jacobian is ∂P/∂u = A + diag(u − c) where it was taken,
-    within the difference error; a map that fails is a reason, not an exception."""
-    from bipedbench.analysis.orbit import chord_newton
-
+def _quadratic_map():
+    """(A, c, P): the analytic map P(u) = c + A(u − c) + (u − c)²/2, fixed point c,
+    ∂P/∂u = A + diag(u − c)."""
     rng = np.random.default_rng(3)
     A = 0.3 * rng.normal(size=(4, 4))
     c = np.array([0.1, -0.2, 0.3, 0.05])
@@ -413,6 +410,17 @@ def test_chord_newton_finds_a_fixed_point_and_its_jacobian():
     def P(u):
         d = u - c
         return c + A @ d + 0.5 * d * d
+
+    return A, c, P
+
+
+def test_chord_newton_finds_a_fixed_point_and_its_jacobian():
+    """The shared solver on an analytic map P(u) = c + A(u − c) + (u − c)²/2: it settles,
+    then converges to c; its last Jacobian is ∂P/∂u = A + diag(u − c) where it was taken,
+    within the difference error; a map that fails is a reason, not an exception."""
+    from bipedbench.analysis.orbit import chord_newton
+
+    A, c, P = _quadratic_map()
 
     seen = []
     res = chord_newton(P, c + 0.05, lambda u: np.full(4, 1e-7), tol=1e-10, settle=3, newton=20,
@@ -436,13 +444,7 @@ def test_central_jacobian_is_exact_on_a_quadratic_map():
     differences are off by half the step."""
     from bipedbench.analysis.orbit import central_jacobian, forward_jacobian
 
-    rng = np.random.default_rng(3)
-    A = 0.3 * rng.normal(size=(4, 4))
-    c = np.array([0.1, -0.2, 0.3, 0.05])
-
-    def P(u):
-        d = u - c
-        return c + A @ d + 0.5 * d * d
+    A, c, P = _quadratic_map()
 
     u = c + np.array([0.02, -0.01, 0.03, 0.0])
     steps = np.full(4, 1e-2)

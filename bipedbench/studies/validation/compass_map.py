@@ -43,7 +43,6 @@ from bipedbench.studies.validation.compass_native import (
     CONTACTS,
     NATIVE_DELTA_SCALE,
     ClearanceProgram,
-    force_crossing,
     native_scenario,
 )
 from bipedbench.studies.validation.rigid_compass import RigidCycle
@@ -174,10 +173,7 @@ class EngineCompassMap:
         when ``before`` (sample n is already past a force jump)."""
         dt = self.scenario.dt
         if not self.continuous:
-            g0, g1 = g(rec.q[n - 1], rec.qd[n - 1]), g(rec.q[n], rec.qd[n])
-            w = min(max(g0 / (g0 - g1), 0.0), 1.0) if g0 != g1 else 1.0
-            return (float(rec.t[n - 1] + w * dt), (1 - w) * rec.q[n - 1] + w * rec.q[n],
-                    (1 - w) * rec.qd[n - 1] + w * rec.qd[n])
+            return self._linear(rec, n, g(rec.q[n - 1], rec.qd[n - 1]), g(rec.q[n], rec.qd[n]))
         a = n - 2 if before else n - 1
         seg = (rec.q[a], rec.qd[a], rec.q[a + 1], rec.qd[a + 1], dt)
         lo, hi = (1.0, 2.0) if before else (0.0, 1.0)
@@ -187,6 +183,14 @@ class EngineCompassMap:
         else:
             tau = brentq(lambda x: g(*hermite(*seg, x)), lo, hi, xtol=1e-14)
         return float(rec.t[a] + tau * dt), *hermite(*seg, tau)
+
+    def _linear(self, rec: Any, n: int, g0: float, g1: float
+                ) -> tuple[float, np.ndarray, np.ndarray]:
+        """(t s, q, qd) where a quantity g0 at sample n − 1 and g1 at n reaches 0, the samples
+        joined linearly (at sample n when it does not change)."""
+        w = min(max(g0 / (g0 - g1), 0.0), 1.0) if g0 != g1 else 1.0
+        return (float(rec.t[n - 1] + w * self.scenario.dt), (1 - w) * rec.q[n - 1] + w * rec.q[n],
+                (1 - w) * rec.qd[n - 1] + w * rec.qd[n])
 
     def _liftoff(self, rec: Any) -> tuple[float, np.ndarray, np.ndarray] | None:
         """(t s, q, qd) where the trailing foot's normal force returns to zero, or None when it
@@ -198,9 +202,7 @@ class EngineCompassMap:
         n = int(off[0]) + 1
         if not self.native:
             return self._crossing(rec, n, self._load)
-        t = force_crossing(rec.t, fn[:, 0], n)
-        w = (t - rec.t[n - 1]) / (rec.t[n] - rec.t[n - 1])
-        return t, (1 - w) * rec.q[n - 1] + w * rec.q[n], (1 - w) * rec.qd[n - 1] + w * rec.qd[n]
+        return self._linear(rec, n, float(fn[n - 1, 0]), float(fn[n, 0]))  # the engine's force
 
     def _touchdown(self, rec: Any) -> tuple[float, np.ndarray, np.ndarray] | None:
         """(t s, q, qd) where the swing foot (leg 0) reaches the ground (its δ = 0), or None when

@@ -80,13 +80,6 @@ def native_scenario(scenario):
     return scenario.with_overrides({"body.foot_radius": NATIVE_FOOT_RADIUS})
 
 
-def force_crossing(t: np.ndarray, fn: np.ndarray, n: int) -> float:
-    """s, where a normal force positive at sample n − 1 and not at n reaches 0 (linear)."""
-    f0, f1 = float(fn[n - 1]), float(fn[n])
-    w = min(max(f0 / (f0 - f1), 0.0), 1.0) if f0 != f1 else 1.0
-    return float(t[n - 1] + w * (t[n] - t[n - 1]))
-
-
 __all__ = ["CLEARANCE", "CLEAR_FROM", "CLEAR_UNTIL", "CONTACTS", "NATIVE_DELTA_SCALE",
            "NATIVE_FOOT_RADIUS",
-           "ClearanceProgram", "force_crossing", "native_scenario"]
+           "ClearanceProgram", "native_scenario"]
