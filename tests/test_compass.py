@@ -553,6 +553,7 @@ def test_default_engines_come_from_the_registry(monkeypatch):
     from types import SimpleNamespace as NS
 
     from bipedbench.core.errors import EngineUnavailable
+    from bipedbench.engines import registry
     from bipedbench.studies.validation import compass
 
     fake = {"reference": NS(conflict=None), "coarse": NS(conflict=None),
@@ -567,6 +568,7 @@ def test_default_engines_come_from_the_registry(monkeypatch):
 
     monkeypatch.setattr(compass, "entries", lambda: fake)
     monkeypatch.setattr(compass, "get_engine", get)
+    monkeypatch.setattr(registry, "get_engine", get)  # tune.step_map_resolution's lookup
     keep, out = compass.default_engines()
     assert keep == ["reference", "broken"]
     assert set(out) == {"coarse", "mjx", "twice"} and all(out.values())

@@ -261,6 +261,7 @@ def default_engines() -> tuple[list[str], dict[str, str]]:
     map resolves less than a converged cycle needs (``step_map_resolution`` above
     ``CONVERGED``, a float32 engine). An engine that does not load stays in the set (its row
     says unavailable)."""
+    from bipedbench.studies.tuning.tune import step_map_resolution
     from bipedbench.studies.validation.compass_map import CONVERGED
 
     keep, out = [], {}
@@ -269,7 +270,7 @@ def default_engines() -> tuple[list[str], dict[str, str]]:
             out[name] = LEFT_OUT.get(name) or str(entry.conflict)
             continue
         try:
-            res = float(getattr(get_engine(name), "step_map_resolution", 0.0))
+            res = step_map_resolution(name)
         except Exception:  # noqa: BLE001 - an unavailable engine is reported by its row
             res = 0.0
         if res > CONVERGED:
