@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import pytest
 
-from bipedbench.engines.registry import describe, entries
+from bipedbench.engines.probe_memory import CACHE_DIR_ENV
+
+#: the suite never reads or writes the user's record of plugins that loaded (collection included)
+os.environ[CACHE_DIR_ENV] = tempfile.mkdtemp(prefix="bipedbench-probe-memory-")
+
+from bipedbench.engines.registry import describe, entries  # noqa: E402 - after the setting above
 
 #: engines whose per-engine checks run in their plugin's own tests, each in its own process,
 #: and why: not in this process
@@ -32,3 +40,9 @@ def engine_params() -> list:
             marks.append(pytest.mark.slow)
         params.append(pytest.param(name, id=name, marks=marks))
     return params
+
+
+@pytest.fixture(autouse=True)
+def _fresh_probe_memory(tmp_path_factory, monkeypatch):
+    """Each test starts with no plugin remembered from another test (probes run as written)."""
+    monkeypatch.setenv(CACHE_DIR_ENV, str(tmp_path_factory.mktemp("probe-memory")))

@@ -300,3 +300,21 @@ def test_exported_urdf_says_how_to_load_it(tmp_path):
     proc = bipedbench("export", "--format", "urdf", "--out", str(tmp_path / "b.urdf"))
     assert proc.returncode == 0 and "URDF_USE_INERTIA_FROM_FILE" in proc.stdout
     assert "URDF_USE_INERTIA_FROM_FILE" in (tmp_path / "b.urdf").read_text()
+
+
+def test_a_changed_input_file_is_read_again_and_each_read_gets_its_own_copy(tmp_path):
+    from bipedbench.core.config import load_toml
+    from bipedbench.core.errors import SpecError
+
+    path = tmp_path / "x.toml"
+    path.write_text("a = 1\n[t]\nb = [1, 2]\n")
+    first = load_toml(path)
+    first["t"]["b"].append(3)  # the caller's copy only
+    assert load_toml(path) == {"a": 1, "t": {"b": [1, 2]}}
+    info = path.stat()
+    path.write_text("a = 2\n[t]\nb = [1, 2]\n")  # same size
+    os.utime(path, ns=(info.st_atime_ns, info.st_mtime_ns + 1_000_000))
+    assert load_toml(path)["a"] == 2
+    path.write_text("a = [\n")
+    with pytest.raises(SpecError, match="invalid TOML"):
+        load_toml(path)

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from bipedbench.app import compare as compare_module
 from bipedbench.app.bench_sweep import bench_sweep, sweep_tasks, time_sweep
 from bipedbench.app.compare import compare
 from bipedbench.runner.parallel import run_isolated, run_local
@@ -57,7 +58,12 @@ def test_second_compare_is_cached_and_force_recomputes(tmp_path):
     assert compare(**kw) == 0
     first = _results(tmp_path)
     assert list(first["cached"]) == [False]
-    assert compare(**kw) == 0
+    def no_worker(*args, **kwargs):
+        raise AssertionError("a finished trial is read in the parent, not given to a worker")
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(compare_module, "run_tasks", no_worker)
+        assert compare(**kw) == 0
     second = _results(tmp_path)
     assert list(second["cached"]) == [True]
     pd.testing.assert_frame_equal(_stable(first), _stable(second))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import threading
 from types import SimpleNamespace
 
 import pytest
@@ -88,3 +90,56 @@ def test_plugin_is_probed_once_per_process_and_builtins_never(plugins, monkeypat
         registry.get_engine("faulty-nan")
         registry.get_engine("reference")
     assert calls == ["tests.faulty_engines:NaNEngine"]
+
+
+@pytest.fixture
+def plugin_package(tmp_path, monkeypatch):
+    """An importable plugin package ``plugpkg`` (the NaN engine) and its file."""
+    (tmp_path / "plugpkg").mkdir()
+    init = tmp_path / "plugpkg" / "__init__.py"
+    init.write_text("from tests.faulty_engines import NaNEngine\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return init
+
+
+def _counted_probes(monkeypatch, result=(None, False)):
+    calls = []
+    monkeypatch.setattr(registry, "_run_probe", lambda target, timeout: calls.append(target)
+                        or result)
+    return calls
+
+
+def test_a_plugin_that_loaded_is_not_probed_again_until_its_files_change(plugin_package,
+                                                                          monkeypatch):
+    calls = _counted_probes(monkeypatch)
+    for _ in range(2):  # two processes: each starts with nothing probed
+        monkeypatch.setattr(registry, "_PROBED", {})
+        assert registry.probe("plugpkg:NaNEngine") == (None, False)
+    assert calls == ["plugpkg:NaNEngine"]
+    info = plugin_package.stat()
+    os.utime(plugin_package, ns=(info.st_atime_ns, info.st_mtime_ns + 1_000_000))
+    monkeypatch.setattr(registry, "_PROBED", {})
+    registry.probe("plugpkg:NaNEngine")
+    assert calls == ["plugpkg:NaNEngine"] * 2
+
+
+def test_a_plugin_that_failed_to_load_is_probed_again(plugin_package, monkeypatch):
+    calls = _counted_probes(monkeypatch, ("import crashed: signal 11 (SIGSEGV)", False))
+    for _ in range(2):
+        monkeypatch.setattr(registry, "_PROBED", {})
+        assert registry.probe("plugpkg:NaNEngine")[0].startswith("import crashed")
+    assert len(calls) == 2
+
+
+def test_plugins_are_probed_side_by_side(monkeypatch):
+    started, release = [], threading.Barrier(2, timeout=10)
+
+    def probe(target, timeout):
+        started.append(target)
+        release.wait()  # both probes must be running at once to pass
+        return None, False
+
+    monkeypatch.setattr(registry, "_PROBED", {})
+    monkeypatch.setattr(registry, "_run_probe", probe)
+    registry.probe_all(["a:A", "b:B", "a:A"])
+    assert sorted(started) == ["a:A", "b:B"]

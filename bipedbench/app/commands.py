@@ -17,9 +17,9 @@ if TYPE_CHECKING:
 
 
 def cmd_engines(args: argparse.Namespace) -> int:
-    from bipedbench.engines.registry import describe, entries
+    from bipedbench.engines.registry import describe_all, entries
 
-    infos = [describe(name) for name in entries()]
+    infos = list(describe_all(entries()).values())
     if args.json:
         print(json.dumps(infos, indent=2))
         return 0

@@ -22,7 +22,7 @@ from bipedbench.core.errors import BipedbenchError, SpecError
 from bipedbench.core.io import atomic_write, safe_name
 from bipedbench.core.spec import spec_hash
 from bipedbench.engines.base import CONTACT_MODES
-from bipedbench.engines.registry import describe, entries, get_engine
+from bipedbench.engines.registry import describe_all, entries, get_engine
 from bipedbench.reports.html import trial_key, write_report
 from bipedbench.reports.payload import plot_payload
 from bipedbench.reports.stability import section as stability_section
@@ -65,23 +65,47 @@ def trial_folder(out: Path, engine: str, scen: Scenario, contact: str) -> Path:
     return out / "trials" / f"{safe}-{key}"
 
 
-def _trial(engine: str, scenario_name: str, overrides: list[str], contact: str,
-           duration: float | None, out: str, force: bool, gait: str = "auto",
-           ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """One trial in a worker: its result row (with the trial's ``folder``) and plot payload, from
-    the cache when finished before."""
-    scen = resolve_scenario(scenario_name, overrides, engine, contact, gait)
-    if duration is not None:
-        scen = scen.with_overrides({"duration": duration})
+def _cached_trial(engine: str, scen: Scenario, contact: str, out: str,
+                  ) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """One finished trial's result row (with its ``folder``) and plot payload, or None."""
     folder = trial_folder(Path(out), engine, scen, contact)
-    cached = None if force else load_trial(folder, {"scenario": scen.name, "contact": contact})
-    if cached is not None:
-        row, payload = cached
-        return {**row, "cached": True, "folder": str(folder)}, payload
+    cached = load_trial(folder, {"scenario": scen.name, "contact": contact})
+    if cached is None:
+        return None
+    row, payload = cached
+    return {**row, "cached": True, "folder": str(folder)}, payload
+
+
+def _trial(engine: str, scen: Scenario, contact: str, out: str,
+           ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One trial in a worker: run, cached, and returned as its result row (with the trial's
+    ``folder``) and plot payload."""
+    folder = trial_folder(Path(out), engine, scen, contact)
     row, rec = run_trial(engine, scen, contact)
     payload = plot_payload(rec) if rec is not None else {}
     store_trial(folder, row, rec, payload)  # not when it failed of a transient cause
     return {**row, "cached": False, "folder": str(folder)}, payload
+
+
+def _determinism_setup(engine: str, contact: str, out: str) -> tuple[Scenario, Path]:
+    """The determinism runs' scenario and the file their measurement is cached in."""
+    scen = load_scenario("level").with_overrides({"duration": DETERMINISM_S})
+    return scen, trial_folder(Path(out), engine, scen, contact).with_suffix(".determinism.json")
+
+
+def _cached_determinism(engine: str, contact: str, out: str) -> dict[str, Any] | None:
+    """A determinism measurement made before, or None."""
+    return load_determinism(_determinism_setup(engine, contact, out)[1])
+
+
+def _determinism(engine: str, contact: str, out: str) -> dict[str, Any]:
+    """Two identical short runs of the level gait, compared bit for bit (measured, then cached
+    with the trials: the key covers the engine's version)."""
+    scen, path = _determinism_setup(engine, contact, out)
+    result = _measure_determinism(engine, contact, scen)
+    if not result.pop("transient", False):  # out of memory, an OS error: measure again next time
+        store_determinism(path, result)
+    return result
 
 
 def _task(kind: str, *args: Any) -> Any:
@@ -89,18 +113,9 @@ def _task(kind: str, *args: Any) -> Any:
     return (_trial if kind == "trial" else _determinism)(*args)
 
 
-def _determinism(engine: str, contact: str, out: str, force: bool) -> dict[str, Any]:
-    """Two identical short runs of the level gait, compared bit for bit (measured, then cached
-    with the trials: the key covers the engine's version)."""
-    scen = load_scenario("level").with_overrides({"duration": DETERMINISM_S})
-    path = trial_folder(Path(out), engine, scen, contact).with_suffix(".determinism.json")
-    cached = None if force else load_determinism(path)
-    if cached is not None:
-        return cached
-    result = _measure_determinism(engine, contact, scen)
-    if not result.pop("transient", False):  # out of memory, an OS error: measure again next time
-        store_determinism(path, result)
-    return result
+def _cached_task(kind: str, *args: Any) -> Any | None:
+    """What :func:`_task` gave when it ran before, from the cache, or None."""
+    return (_cached_trial if kind == "trial" else _cached_determinism)(*args)
 
 
 def _measure_determinism(engine: str, contact: str, scen: Scenario) -> dict[str, Any]:
@@ -242,6 +257,23 @@ def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "rows": table}
 
 
+def _outcomes(tasks: list[tuple], force: bool, workers: int, timeout: float | None,
+              executor: str, scheduler: str | None) -> Iterator[tuple[int, str, Any]]:
+    """Every task's (index, status, value): the cached ones read here (no worker to start for
+    them), the rest run by workers."""
+    todo = []
+    for index, task in enumerate(tasks):
+        value = None if force else _cached_task(*task)
+        if value is None:
+            todo.append(index)
+        else:
+            yield index, "ok", value
+    if todo:
+        for j, status, value in run_tasks(_task, [tasks[i] for i in todo], workers, timeout,
+                                          executor, scheduler):
+            yield todo[j], status, value
+
+
 def compare(
     engines: str | None = None, scenarios: str = DEFAULT_SCENARIOS, contacts: str = "shared,native",
     out: Path = Path("reports"), duration: float | None = None, overrides: list[str] | None = None,
@@ -254,7 +286,7 @@ def compare(
     out = Path(out)
     overrides = overrides or []
     names = engines.split(",") if engines else list(entries())
-    infos = {n: describe(n) for n in names}
+    infos = describe_all(names)
     skipped = {n: i["reason"] for n, i in infos.items() if not i["available"]}
     runnable = [n for n in names if n not in skipped]
     scen_names = [s for s in scenarios.split(",") if s]
@@ -268,16 +300,17 @@ def compare(
             if not (e == "reference" and c != "shared")
             and (c == "shared" or scens[s].native_contact)]
     check_unique_names(scen_names, overrides)  # one trial name per scenario
-    for e, s, c in jobs:
-        resolve_scenario(s, overrides, e, c, gait)  # and every gait file it will use
+    resolved = [resolve_scenario(s, overrides, e, c, gait) for e, s, c in jobs]  # every gait file
+    if duration is not None:
+        resolved = [scen.with_overrides({"duration": duration}) for scen in resolved]
     rows: list[dict[str, Any]] = []
     payloads: dict[str, dict[str, Any]] = {}
     workers = workers or default_workers()
     det_jobs = [(e, c) for e in runnable for c in modes if not (e == "reference" and c != "shared")]
     # one queue: the trials, then the short determinism runs, which fill the workers' tail
-    tasks = [("trial", e, s, overrides, c, duration, str(out), force, gait) for e, s, c in jobs]
-    tasks += [("determinism", e, c, str(out), force) for e, c in det_jobs]
-    outcomes = run_tasks(_task, tasks, workers, timeout, executor, scheduler)
+    tasks = [("trial", e, scen, c, str(out)) for (e, _, c), scen in zip(jobs, resolved, strict=True)]
+    tasks += [("determinism", e, c, str(out)) for e, c in det_jobs]
+    outcomes = _outcomes(tasks, force, workers, timeout, executor, scheduler)
     folders: list[Path] = []
     determinism = []
     for index, status, value in tqdm(outcomes, total=len(tasks), desc="compare", unit="run"):

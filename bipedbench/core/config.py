@@ -259,16 +259,34 @@ def read_input_file(path: Path, what: str = "file") -> str:
         raise SpecError(what, str(path), "is not UTF-8 text") from None
 
 
+_PARSED: dict[tuple[str, int, int], dict[str, Any]] = {}  #: (path, mtime ns, size) -> its TOML
+_PARSED_MAX = 256  #: files kept parsed in one process
+
+
 def load_toml(path: Path, what: str = "file") -> dict[str, Any]:
     """Read a TOML input file (bounded, see :func:`read_input_file`); bad TOML becomes a
-    one-line SpecError naming the file."""
+    one-line SpecError naming the file. A file read before and unchanged since (same path,
+    modification time and size) is not parsed again; each call gets its own copy."""
+    try:
+        info = Path(path).stat()
+        key: tuple[str, int, int] | None = (str(Path(path).resolve()), info.st_mtime_ns,
+                                            info.st_size)
+    except OSError:
+        key = None  # read_input_file names the error
+    if key in _PARSED:
+        return copy.deepcopy(_PARSED[key])
     text = read_input_file(path, what)
     if toml_nesting(text) > MAX_NESTING:
         raise SpecError(what, str(path), f"TOML nested deeper than {MAX_NESTING} levels")
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         msg = str(err).splitlines()[0]
         raise SpecError(what, str(path), f"invalid TOML ({msg})") from None
     except RecursionError:
         raise SpecError(what, str(path), "TOML nested too deeply") from None
+    if key is not None:
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.clear()
+        _PARSED[key] = copy.deepcopy(data)
+    return data

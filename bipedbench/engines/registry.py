@@ -4,26 +4,32 @@ Entries are ``"package.module:Class"`` strings imported only when an engine is s
 (Gymnasium style). Set ``BIPEDBENCH_DISABLE_PLUGIN_AUTOLOAD=1`` to skip plugin discovery.
 
 A plugin is first loaded in a subprocess (once per process, at most
-``BIPEDBENCH_PLUGIN_IMPORT_TIMEOUT`` s, default 60): one that hangs or crashes while it loads
-is listed as unavailable with the reason and never imported here. Every loaded adapter must
-declare its capabilities as a set of names and report a version string.
+``BIPEDBENCH_PLUGIN_IMPORT_TIMEOUT`` s, default 60; not again while its installation is
+unchanged since it loaded, see :mod:`~bipedbench.engines.probe_memory`): one that hangs or
+crashes while it loads is listed as unavailable with the reason and never imported here.
+Every loaded adapter must declare its capabilities as a set of names and report a version
+string.
 """
 
 from __future__ import annotations
 
 import contextlib
 import difflib
+import functools
 import importlib
 import os
 import signal
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
 
 from bipedbench.core.errors import EngineUnavailable, UnknownEngine
+from bipedbench.engines import probe_memory
 
 ENTRY_POINT_GROUP = "bipedbench.engines"
 PROBE_TIMEOUT_ENV = "BIPEDBENCH_PLUGIN_IMPORT_TIMEOUT"
@@ -113,8 +119,30 @@ def probe(target: str) -> tuple[str | None, bool]:
     import error (rather than a hang or a crash). Cached per process.
     """
     if target not in _PROBED:
-        _PROBED[target] = _run_probe(target, _probe_timeout())
+        _PROBED[target] = _probe_unless_remembered(target, _probe_timeout())
     return _PROBED[target]
+
+
+def probe_all(targets: Iterable[str]) -> None:
+    """Probe every target not probed yet in this process, all at once (one subprocess each)."""
+    todo = [t for t in dict.fromkeys(targets) if t not in _PROBED]
+    timeout = _probe_timeout()
+    with ThreadPoolExecutor(max(1, len(todo))) as pool:
+        for target, result in zip(todo, pool.map(lambda t: _probe_unless_remembered(t, timeout),
+                                                  todo), strict=True):
+            _PROBED[target] = result
+
+
+def _probe_unless_remembered(target: str, timeout: float) -> tuple[str | None, bool]:
+    """:func:`_run_probe`, skipped for a plugin that loaded before as installed now
+    (:mod:`~bipedbench.engines.probe_memory`)."""
+    key = probe_memory.fingerprint(target)
+    if key is not None and probe_memory.loaded_before(key):
+        return None, False
+    result = _run_probe(target, timeout)
+    if result[0] is None and key is not None:
+        probe_memory.remember(key)
+    return result
 
 
 def _run_probe(target: str, timeout: float) -> tuple[str | None, bool]:
@@ -161,11 +189,18 @@ def _stdout_to_stderr():
         os.close(saved)
 
 
-def _plugin_entries() -> list[EngineEntry]:
+def _plugin_entries() -> tuple[EngineEntry, ...]:
     if os.environ.get("BIPEDBENCH_DISABLE_PLUGIN_AUTOLOAD"):
-        return []
+        return ()
+    return _entries_of(metadata.entry_points)
+
+
+@functools.lru_cache(maxsize=4)
+def _entries_of(find: Callable[..., Any]) -> tuple[EngineEntry, ...]:
+    """The plugins that ``find`` (``importlib.metadata.entry_points``) lists: read once per
+    process (the installed distributions do not change under a running harness)."""
     found: dict[str, EngineEntry] = {}
-    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+    for ep in find(group=ENTRY_POINT_GROUP):
         dist = ep.dist.name if ep.dist is not None else "unknown"
         if ep.name in found:
             first = found[ep.name]
@@ -176,7 +211,7 @@ def _plugin_entries() -> list[EngineEntry]:
             )
             continue
         found[ep.name] = EngineEntry(ep.name, ep.value, dist, dist)
-    return list(found.values())
+    return tuple(found.values())
 
 
 def entries() -> dict[str, EngineEntry]:
@@ -241,6 +276,15 @@ def describe(name: str) -> dict[str, Any]:
         info.update(available=False, version=None, capabilities=[], native_contact=[],
                     reason=f"{type(err).__name__}: {err}")
     return info
+
+
+def describe_all(names: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """:func:`describe` of each engine, the plugins' trial imports run side by side."""
+    names = list(names)
+    known = entries()
+    probe_all(known[n].target for n in names
+              if n in known and known[n].source not in ("builtin", "direct"))
+    return {n: describe(n) for n in names}
 
 
 def gait_package(name: str) -> str | None:

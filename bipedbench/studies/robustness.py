@@ -63,7 +63,7 @@ from bipedbench.core.errors import SpecError
 from bipedbench.core.io import atomic_write, safe_name
 from bipedbench.core.spec import spec_hash
 from bipedbench.engines.base import CONTACT_MODES
-from bipedbench.engines.registry import describe, entries, get_engine
+from bipedbench.engines.registry import describe_all, entries, get_engine
 from bipedbench.reports.html import render_stability
 from bipedbench.reports.metrics import analyze
 from bipedbench.reports.stability import section as stability_section
@@ -377,7 +377,7 @@ def stability(
     t0 = time.perf_counter()
     out = Path(out)
     names = engines.split(",") if engines else list(entries())
-    infos = {n: describe(n) for n in names}
+    infos = describe_all(names)
     skipped = {n: i["reason"] for n, i in infos.items() if not i["available"]}
     scen_names = [s for s in scenarios.split(",") if s]
     modes = [c for c in contacts.split(",") if c]
