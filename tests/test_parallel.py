@@ -125,3 +125,17 @@ def test_sweep_bench_measures_both_runners_side_by_side():
     assert result["speedup"] == pytest.approx(result["wall_1_worker_s"] / result["wall_2_workers_s"])
     assert result["efficiency"] == pytest.approx(result["speedup"] / result["calibration_speedup"])
     assert result["speedup"] > 0 and result["calibration_speedup"] > 0
+
+
+def test_compare_queues_the_costliest_trials_first(tmp_path, monkeypatch):
+    queued = []
+
+    def record(fn, tasks, *args):
+        queued.extend(tasks)
+        return iter(())
+
+    monkeypatch.setattr(compare_module, "run_tasks", record)
+    compare(engines="mujoco,pybullet", scenarios="level", contacts="shared", out=tmp_path)
+    trials = [t[1] for t in queued if t[0] == "trial"]
+    assert trials == ["pybullet", "mujoco"]  # PyBullet's step costs 3.5 MuJoCo steps
+    assert [t[0] for t in queued] == ["trial"] * 2 + ["determinism"] * 2

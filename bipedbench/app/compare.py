@@ -18,7 +18,7 @@ import pandas as pd
 from tqdm import tqdm
 
 import bipedbench
-from bipedbench.core.errors import BipedbenchError, SpecError
+from bipedbench.core.errors import BipedbenchError, EngineUnavailable, SpecError
 from bipedbench.core.io import atomic_write, safe_name
 from bipedbench.core.spec import spec_hash
 from bipedbench.engines.base import CONTACT_MODES
@@ -257,6 +257,14 @@ def _orbits_section(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "rows": table}
 
 
+def _step_cost(engine: str) -> float:
+    """The engine's declared relative step cost (1 when it cannot load)."""
+    try:
+        return float(get_engine(engine).step_cost)
+    except (EngineUnavailable, AttributeError, TypeError, ValueError):
+        return 1.0
+
+
 def _outcomes(tasks: list[tuple], force: bool, workers: int, timeout: float | None,
               executor: str, scheduler: str | None) -> Iterator[tuple[int, str, Any]]:
     """Every task's (index, status, value): the cached ones read here (no worker to start for
@@ -307,7 +315,11 @@ def compare(
     payloads: dict[str, dict[str, Any]] = {}
     workers = workers or default_workers()
     det_jobs = [(e, c) for e in runnable for c in modes if not (e == "reference" and c != "shared")]
-    # one queue: the trials, then the short determinism runs, which fill the workers' tail
+    # one queue: the trials, costliest first, then the short determinism runs, which fill the
+    # workers' tail
+    order = sorted(range(len(jobs)), key=lambda i: -_step_cost(jobs[i][0]) / resolved[i].dt
+                   * resolved[i].duration)
+    jobs, resolved = [jobs[i] for i in order], [resolved[i] for i in order]
     tasks = [("trial", e, scen, c, str(out)) for (e, _, c), scen in zip(jobs, resolved, strict=True)]
     tasks += [("determinism", e, c, str(out)) for e, c in det_jobs]
     outcomes = _outcomes(tasks, force, workers, timeout, executor, scheduler)

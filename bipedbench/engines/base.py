@@ -32,6 +32,9 @@ Optional methods (the driver and the benchmark use them when present; "n/a" othe
 * ``step_map_resolution``: a class attribute, the smallest change of the section state the
   engine's step map resolves (rounding noise of a float32 engine; default 0). ``bipedbench
   tune`` takes its finite differences (100×) and its orbit tolerance (10×) above it.
+* ``step_cost``: a class attribute, the CPU time of one of the engine's steps on this model
+  relative to a MuJoCo step (default 1). ``compare`` starts the costliest trials first, so that
+  its workers finish together.
 * ``foot_state_flat()``: the numbers of ``foot_state()`` as a tuple of 8 plain Python
   floats ``(p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)``, bit-identical to it. The stepped
   driver then evaluates the shared law without building and unpacking two arrays per step
@@ -187,6 +190,7 @@ class AdapterBase:
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = ()
     foot_state_lag: ClassVar[float] = 0.0  #: steps after a step's start that foot_state() is at
     step_map_resolution: ClassVar[float] = 0.0  #: smallest section change the step map resolves
+    step_cost: ClassVar[float] = 1.0  #: a step's CPU time relative to MuJoCo's on this model
 
     def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Both feet's world positions (2, 2) m and velocities (2, 2) m/s (row = foot)."""

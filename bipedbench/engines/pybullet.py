@@ -60,6 +60,7 @@ class PybulletEngine(AdapterBase):
     """The biped in PyBullet; every mapping: docs/engines/pybullet.md."""
 
     name = "pybullet"
+    step_cost = 3.5  #: a 20 s compare trial: ~7 s against MuJoCo's ~2 s
     capabilities = frozenset({
         Capability.SHARED_CONTACT,
         Capability.NATIVE_CONTACT,

@@ -85,6 +85,7 @@ class Box2dEngine(AdapterBase):
     #: changed by 1e-8 moves the next section by ~2e-7, by 1e-6 smoothly): what ``tune``'s
     #: differences and tolerance stay above
     step_map_resolution: ClassVar[float] = 1.0e-7
+    step_cost: ClassVar[float] = 4.0  #: a 20 s compare trial: 7-9 s against MuJoCo's ~2 s
     capabilities: ClassVar[frozenset[str]] = frozenset({
         Capability.SHARED_CONTACT,
         Capability.NATIVE_CONTACT,

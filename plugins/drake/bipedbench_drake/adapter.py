@@ -92,6 +92,8 @@ class DrakeEngine(AdapterBase):
     """The biped as a discrete Drake MultibodyPlant; every mapping: docs/engines/drake.md."""
 
     name: ClassVar[str] = "drake"
+    #: a 20 s compare trial: 22-31 s against MuJoCo's ~2 s (its SAP discrete update)
+    step_cost: ClassVar[float] = 12.0
     capabilities: ClassVar[frozenset[str]] = frozenset({
         Capability.SHARED_CONTACT,
         Capability.NATIVE_CONTACT,

@@ -70,6 +70,7 @@ class MjxEngine(AdapterBase):
     """The biped in MuJoCo MJX; see the module docstring for every mapping."""
 
     name: ClassVar[str] = "mjx"
+    step_cost: ClassVar[float] = 10.0  #: a step-map evaluation: 2.7 s against MuJoCo's 0.27 s
     #: the MuJoCo adapter's: the same model, with the same features
     capabilities: ClassVar[frozenset[str]] = MujocoEngine.capabilities
     native_mapping: ClassVar[tuple[NativeMapping, ...]] = (
