@@ -14,6 +14,7 @@ from importlib import metadata
 from typing import ClassVar
 
 import numpy as np
+from bipedbench.core.errors import Unsupported
 from bipedbench.core.state import NQ, Q_NAMES, X, Z
 from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 from pydrake.geometry import (
@@ -310,8 +311,9 @@ class DrakeEngine(AdapterBase):
         x = self.plant.GetPositionsAndVelocities(self._ctx)
         return x[self._qi], x[self._vi]
 
-    def foot_state(self) -> tuple[np.ndarray, np.ndarray]:
-        # bipedbench.core.state.foot_kinematics on plain floats (the plant's foot frames agree)
+    def foot_state_flat(self) -> tuple[float, ...]:
+        """(p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z): bipedbench.core.state.foot_kinematics on
+        plain floats (the plant's foot frames agree)."""
         x = self.plant.GetPositionsAndVelocities(self._ctx)
         hx, hz, p0, p1, k0, k1, a0, a1 = x[self._qi].tolist()
         xd, zd, pd0, pd1, kd0, kd1, ad0, ad1 = x[self._vi].tolist()
@@ -320,12 +322,50 @@ class DrakeEngine(AdapterBase):
         sp, cp = math.sin(p0), math.cos(p0)
         t, td = s0 + k1 + a1, kd1 + ad1
         sq, cq = math.sin(p1), math.cos(p1)
-        pos = np.array(((hx + s * sp, hz - s * cp), (hx + t * sq, hz - t * cq)))
-        vel = np.array((
-            (xd + sd * sp + s * cp * pd0, zd - sd * cp + s * sp * pd0),
-            (xd + td * sq + t * cq * pd1, zd - td * cq + t * sq * pd1),
-        ))
-        return pos, vel
+        return (hx + s * sp, hz - s * cp, hx + t * sq, hz - t * cq,
+                xd + sd * sp + s * cp * pd0, zd - sd * cp + s * sp * pd0,
+                xd + td * sq + t * cq * pd1, zd - td * cq + t * sq * pd1)
+
+    def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
+        """The tightest raw-Drake loop of the same work as ``step`` (the speed benchmark's floor).
+
+        Per step: the slide targets into the desired-state port, in shared mode the foot state
+        from the plant's state on plain floats, the shared law on it (its effective masses
+        refreshed once per recorded sample, as the driver does) and the two spatial forces into
+        the applied-force port, then the discrete update. No recording, no checks.
+        """
+        if self._fixed:
+            raise Unsupported("bare_loop: not for a fixed hip (the bench runs free walkers)")
+        root, root_ctx, ctx, des = self._root, self._root_ctx, self._ctx, self._des
+        advance, fix_des = root.ExecuteForcedEvents, self._des_port.FixValue
+        if not self._shared:
+            for n in range(n_steps):
+                des[:4] = targets_pos[n]
+                des[4:] = targets_vel[n]
+                fix_des(ctx, des)
+                advance(root_ctx, False)
+            return
+        bare = self.bare_law(n_steps, targets_pos, targets_vel)
+        if bare is None:
+            return
+        law, every = bare
+        force, update, flat = law.force, law.update_state, self.foot_state_flat
+        get, qi = self.plant.GetPositionsAndVelocities, self._qi
+        fix_force, applied, zero, array = self._force_port.FixValue, self._applied, self._zero3, np.array
+        f0, f1 = applied
+        for n in range(n_steps):
+            if n % every == 0:
+                update(get(ctx)[qi])
+            p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = flat()
+            fx0, fz0, _ = force(p0x, p0z, v0x, v0z, 0)
+            fx1, fz1, _ = force(p1x, p1z, v1x, v1z, 1)
+            des[:4] = targets_pos[n]
+            des[4:] = targets_vel[n]
+            fix_des(ctx, des)
+            f0.F_Bq_W = SpatialForce(zero, array((fx0, 0.0, fz0)))
+            f1.F_Bq_W = SpatialForce(zero, array((fx1, 0.0, fz1)))
+            fix_force(ctx, applied)
+            advance(root_ctx, False)
 
     # --- stepping ----------------------------------------------------------------------
     def step(
