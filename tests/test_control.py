@@ -191,3 +191,19 @@ def test_the_design_map_is_the_walk():
     n = int(round(sc.gait.T_step / walk.dt))
     np.testing.assert_allclose(one.s_next, swap(mp.section(walk.q[n], walk.qd[n])), atol=1e-9)
     np.testing.assert_allclose(two.s_next, mp.section(walk.q[2 * n], walk.qd[2 * n]), atol=2e-5)
+
+
+def test_a_design_the_step_map_cannot_give_is_one_line_not_a_traceback(monkeypatch, capsys):
+    from bipedbench.app.cli import main
+    from bipedbench.core.errors import NoDesign
+    from bipedbench.studies.tuning import control
+
+    def falls(*args, **kwargs):
+        raise NoDesign("the step map fell at a perturbation of column 0 (0.0001)")
+
+    monkeypatch.setattr(control, "design_and_check", falls)
+    assert main(["control", "--engine", "mujoco", "--scenario", "slope", "--contact",
+                 "native"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["bipedbench: control: no design for slope, mujoco, native contact: the step "
+                   "map fell at a perturbation of column 0 (0.0001)"]

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from bipedbench.core.errors import BipedbenchError, SpecError
+from bipedbench.core.errors import BipedbenchError, NoDesign, SpecError
 
 if TYPE_CHECKING:
     from bipedbench.scenarios.scenario import Scenario
@@ -246,8 +246,13 @@ def cmd_control(args: argparse.Namespace) -> int:
     from bipedbench.studies.tuning.control import design_and_check
 
     get_entry(args.engine)
-    _, walks = design_and_check(args.scenario, args.engine, args.contact, args.duration,
-                                args.push, args.write, args.input_scale)
+    try:
+        _, walks = design_and_check(args.scenario, args.engine, args.contact, args.duration,
+                                    args.push, args.write, args.input_scale)
+    except NoDesign as err:
+        print(f"bipedbench: control: no design for {args.scenario}, {args.engine}, "
+              f"{args.contact} contact: {err}", file=sys.stderr)
+        return 1
     return 0 if all(w[1] == "walking" and w[3] == w[2] for w in walks) else 1
 
 

@@ -42,5 +42,10 @@ class UnknownEngine(BipedbenchError, KeyError):
         return str(self.args[0])
 
 
+class NoDesign(BipedbenchError):
+    """A step-to-step controller that cannot be designed on an engine's step map: no orbit
+    start, no fixed point, or a step that falls under a difference step."""
+
+
 class Unsupported(BipedbenchError):
     """A scenario or check needs a capability the engine lacks."""

@@ -25,6 +25,7 @@ import scipy.linalg
 
 from bipedbench.analysis.orbit import solve_orbit
 from bipedbench.analysis.stepmap import StepMap
+from bipedbench.core.errors import NoDesign
 from bipedbench.engines.base import Capability
 from bipedbench.engines.registry import get_engine
 from bipedbench.scenarios.control import (
@@ -95,7 +96,7 @@ def jacobian(mp: StepMap, s: np.ndarray, workers: int = 2, scale: float = 1.0) -
     for j, h in enumerate(steps):
         plus, minus = res[2 * j], res[2 * j + 1]
         if not (plus.ok and minus.ok):
-            raise RuntimeError(f"the step map fell at a perturbation of column {j} ({h:g})")
+            raise NoDesign(f"the step map fell at a perturbation of column {j} ({h:g})")
         J[:, j] = (plus.s_next - minus.s_next) / (2 * h)
     return J
 
@@ -118,7 +119,7 @@ def _design_once(scen: Scenario, engine: str, contact: str, workers: int, refine
     mp = StepMap(engine, scen, contact, dt=dt)
     q0, qd0 = np.array(scen.initial.q), np.array(scen.initial.qd)
     if not len(q0):
-        raise ValueError(f"{scen.name}: no stored orbit start to design about")
+        raise NoDesign(f"{scen.name}: no stored orbit start to design about")
     s0 = mp.section(q0, qd0)
     if Capability.CONTINUOUS not in get_engine(engine).capabilities:
         mp.calibrate_slides(s0)  # the slides start each step where the walk has them
@@ -126,6 +127,9 @@ def _design_once(scen: Scenario, engine: str, contact: str, workers: int, refine
     s_star = orbit.s
     say(f"  fixed point: residual {orbit.residual:.2e} after {orbit.iterations} iterations, "
         f"open-loop max |λ| {orbit.max_multiplier:.3g}")
+    if not math.isfinite(orbit.residual):
+        raise NoDesign(f"no fixed point: the step map falls from the start (A {scen.gait.A:.6g} m, "
+                       f"psi {scen.gait.psi:.4g} rad)")
     J = jacobian(mp, s_star, workers, fd_scale)
     K = lqr(J, input_scale)
     ctrl = Control(kind="step-to-step", section=tuple(map(float, s_star)),
@@ -172,7 +176,11 @@ def design(scenario: Scenario, engine: str, contact: str, workers: int = 2,
             break
         scen = _settled(scen, d, engine, contact)
         say(f"  settled: A {scen.gait.A:.6g} m, psi {scen.gait.psi:.4g} rad")
-        d = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
+        try:
+            d = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
+        except NoDesign as err:
+            say(f"  settling stopped ({err}): the design before it stands")
+            break
     return d
 
 
