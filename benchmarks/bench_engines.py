@@ -4,7 +4,8 @@
                                        [--steps 20000] [--reps 3] [--rollout] [--json]
 
 Prints, measured side by side in one run (interleaved repetitions, best of each), the
-driver's steps/s, the adapter's bare loop's steps/s and their ratio (aim ≤ 1.3). See
+driver's steps/s, the adapter's bare loop's steps/s and their ratio (aim ≤ 1.3), and for a row
+above the aim the reason: where its µs per step beyond the bare loop go. See
 :mod:`bipedbench.app.bench`.
 """
 

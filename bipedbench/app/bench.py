@@ -5,7 +5,9 @@ For each engine and contact mode, the harness against the adapter's bare loop
 readable solvers side by side; with ``--rollout``, MuJoCo's batched rollout
 (:mod:`bipedbench.app.bench_rollout`); with ``--sweep``, a sweep of short trials with 1 and with N
 workers (:mod:`bipedbench.app.bench_sweep`). Rates are engine steps per wall second; ``ratio`` =
-harness time ÷ bare time, aimed at ≤ :data:`RATIO_AIM`.
+harness time ÷ bare time, aimed at ≤ :data:`RATIO_AIM`. A row above the aim is printed with its
+reason: its measured breakdown (``breakdown_us``, :func:`~bipedbench.app.bench_harness.breakdown`)
+and, where known, what the dominant part comes from (:data:`WHY_ABOVE_AIM`).
 """
 
 from __future__ import annotations
@@ -16,11 +18,36 @@ import platform
 import time
 from typing import Any
 
-from bipedbench.app.bench_harness import DEFAULT_REPS, DEFAULT_STEPS, bench_engines, bench_reference
+from bipedbench.app.bench_harness import (
+    DEFAULT_REPS,
+    DEFAULT_STEPS,
+    RATIO_AIM,
+    STAGES,
+    above_aim,
+    bench_engines,
+    bench_reference,
+)
 from bipedbench.app.bench_rollout import mujoco_rollout_bench
 from bipedbench.app.bench_sweep import SWEEP_DURATION, bench_sweep
 
-RATIO_AIM = 1.3
+#: what the measured breakdown of a row above the aim comes from, by (engine, contact): per-call
+#: timings of the adapters (µs per step at 1 ms samples, this project's machine)
+WHY_ABOVE_AIM: dict[tuple[str, str], str] = {
+    ("dart", "native"): "GRF read ~1.8: after every step dartpy copies the world's "
+                        "CollisionResult and its Contact list into Python (~0.6) and each "
+                        "contact's force vector and collision object (~0.6 a contact, ~1 a step); "
+                        "samples ~0.45: get_state's copies and joint_forces' four body wrenches; "
+                        "driver ~0.75: the per-step GRF sums, extremes and threshold tests (the "
+                        "rigid contact chatters: a crossing every ~6 steps)",
+    ("pymunk", "native"): "adapter step ~1.5: after every cpSpaceStep the adapter reads the cached "
+                          "arbiters' impulses (the GRF, ~0.9) and copies the body rows (~0.4: "
+                          "get_state's velocity is the mean of the stored velocities before and "
+                          "after the step), which the bare loop skips; samples ~0.6: get_state "
+                          "and joint_forces rebuild the state in Python; driver ~0.7",
+    ("pymunk", "shared"): "the bare step is only ~5 (pymunk's own ~2.5), so the per-sample "
+                          "state rebuild (~0.55) and the driver's per-step Python (~0.5) weigh "
+                          "~20 %",
+}
 
 
 def machine() -> dict[str, Any]:
@@ -38,14 +65,25 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     lines = [f"{'engine':<10} {'contact':<7} {'harness steps/s':>16} {'bare steps/s':>13} "
              f"{'ratio':>6} {'ratio_cpu':>9}  note"]
     for r in rows:
-        flag = " (> aim)" if r["ratio_cpu"] is not None and r["ratio_cpu"] > RATIO_AIM else ""
+        flag = " (> aim)" if above_aim(r) else ""
         lines.append(f"{r['engine']:<10} {r['contact']:<7} {_fmt(r['harness_steps_per_s']):>16} "
                      f"{_fmt(r['bare_steps_per_s']):>13} {_fmt(r['ratio'], '.2f'):>6} "
                      f"{_fmt(r['ratio_cpu'], '.2f'):>9}{flag}  {r['note'] or ''}")
+        if r.get("breakdown_us"):
+            lines.append(f"{'':<19}why: {why_above_aim(r)}")
     lines.append(f"ratio = bare steps/s / harness steps/s = harness time / bare time (wall); "
                  f"ratio_cpu = the same in process CPU time (robust to other load); aim ≤ "
                  f"{RATIO_AIM}; best of {{reps}} interleaved repetitions each")
     return "\n".join(lines)
+
+
+def why_above_aim(row: dict[str, Any]) -> str:
+    """The reason for a row above the aim: its measured breakdown and what it comes from."""
+    b = row["breakdown_us"]
+    parts = ", ".join(f"{name} {b[name]:+.1f}" for name in STAGES)
+    why = WHY_ABOVE_AIM.get((row["engine"], row["contact"]))
+    return (f"+{b['total']:.1f} µs/step over the bare {b['bare']:.1f} (CPU): {parts}"
+            + (f"; {why}" if why else ""))
 
 
 def format_reference(r: dict[str, Any]) -> str:

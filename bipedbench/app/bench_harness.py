@@ -20,6 +20,16 @@ nothing on top of the engine.
 Runs start from the level scenario's mid-stance initial state under its gait program. Times
 are wall (and process CPU) seconds; rates are engine steps per wall second.
 
+A row whose wall or CPU ratio is above :data:`RATIO_AIM` gets the reason measured
+(:func:`breakdown`, ``breakdown_us``): its harness time beyond the bare loop, in µs per step,
+split by interleaved CPU timings of the adapter driven through its contract the way the driver
+calls it, stage by stage (:func:`time_stages`; best of :data:`BREAKDOWN_REPS` runs of
+:data:`BREAKDOWN_STEPS` steps each): **adapter step** (the steps, in shared mode with the feet read and
+the law evaluated, against the bare loop: the adapter's own per-step bookkeeping, e.g. state
+it reads back for the recording), **GRF read** (``foot_grf`` after every native step),
+**samples** (``get_state`` and ``joint_forces`` per recorded sample) and **driver** (the rest:
+the driver's loop, force extremes, contact events, GRF sums, records).
+
 :func:`bench_reference` times the reference's two solvers on the same run: the compiled one
 (the default) and the readable scipy one (``ReferenceEngine.compiled = False``).
 """
@@ -33,15 +43,22 @@ from typing import Any
 
 import numpy as np
 
+from bipedbench.core.contact import ContactLaw
 from bipedbench.core.errors import Unsupported
-from bipedbench.engines.base import BareLoop, Capability, SimSetup, mode_capability
+from bipedbench.engines.base import BareLoop, Capability, FlatFeet, SimSetup, mode_capability
 from bipedbench.engines.registry import describe, entries, get_engine
-from bipedbench.scenarios.driver import RECORD_DT, simulate
+from bipedbench.scenarios.driver import RECORD_DT, FlatStep, simulate
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import load_scenario
 
 DEFAULT_STEPS = 20_000  #: engine steps per timed run (2 s of simulated time at dt = 1e-4)
 DEFAULT_REPS = 3  #: interleaved repetitions; the best of each is kept
+RATIO_AIM = 1.3  #: harness time / bare time aimed at; a row above it gets its breakdown
+STAGES = ("adapter step", "GRF read", "samples", "driver")  #: the parts of ``breakdown_us``
+#: a breakdown's timed runs: short and many (its parts are differences of minima, which the
+#: quiet moments of a shared machine give)
+BREAKDOWN_STEPS = 3000
+BREAKDOWN_REPS = 25
 
 
 @dataclass
@@ -94,6 +111,68 @@ def time_bare(p: Problem, steps: int) -> tuple[float, float]:
     finally:
         adapter.close()
     return time.perf_counter() - t0, time.process_time() - c0
+
+
+def time_stages(p: Problem, steps: int) -> tuple[float, float, float]:
+    """CPU s of ``steps`` steps of the adapter driven through its contract as the driver calls
+    it (same outer work as :func:`time_bare`), cumulatively: the steps (in shared mode with the
+    feet read and the law evaluated before each); + ``foot_grf`` after each native step; +
+    ``get_state`` (and the law's ``update_state``) and ``joint_forces`` per recorded sample."""
+    out = []
+    shared = p.setup.mode == "shared"
+    for stage in (1, 2, 3):
+        c0 = time.process_time()
+        adapter = p.cls(p.setup)
+        try:
+            adapter.set_state(p.q0, p.qd0)
+            targets_pos, targets_vel = p.program.arrays((np.arange(steps) + 1) * p.setup.dt)
+            _drive_stage(adapter, p, shared, stage, steps, targets_pos, targets_vel)
+        finally:
+            adapter.close()
+        out.append(time.process_time() - c0)
+    return out[0], out[1], out[2]
+
+
+def _drive_stage(adapter, p: Problem, shared: bool, stage: int, steps: int,
+                 targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
+    """The loop of :func:`time_stages` up to ``stage`` (1: steps, 2: + GRF, 3: + samples)."""
+    setup, every = p.setup, p.every
+    law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec) if shared else None
+    flat_step = isinstance(adapter, FlatStep)
+    if flat_step:
+        targets_pos, targets_vel = targets_pos.tolist(), targets_vel.tolist()
+        step, grf = adapter.step_flat, adapter.foot_grf_flat
+    else:
+        step, grf = adapter.step, adapter.foot_grf
+    feet = adapter.foot_state_flat if isinstance(adapter, FlatFeet) else None
+    gated = law is not None and law.gated
+    forces = np.zeros((2, 2))
+    jf = stage == 3 and Capability.JOINT_FORCES in adapter.capabilities
+    for n in range(steps):
+        sample = stage == 3 and n % every == 0
+        if sample:
+            q, _ = adapter.get_state()
+            if law is not None:
+                law.update_state(q)
+        if law is None:
+            step(targets_pos[n], targets_vel[n], None)
+            if stage >= 2:
+                grf()
+        else:
+            if feet is not None and not gated:
+                p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = feet()
+                f0x, f0z, _ = law.force(p0x, p0z, v0x, v0z, 0)
+                f1x, f1z, _ = law.force(p1x, p1z, v1x, v1z, 1)
+            else:
+                law.feet(*adapter.foot_state(), forces)
+                (f0x, f0z), (f1x, f1z) = forces.tolist()
+            if flat_step:
+                step(targets_pos[n], targets_vel[n], (f0x, f0z, f1x, f1z))
+            else:
+                forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
+                step(targets_pos[n], targets_vel[n], forces)
+        if sample and jf:
+            adapter.joint_forces()
 
 
 def _rate(steps: int, wall: float | None) -> float | None:
@@ -165,7 +244,30 @@ def bench_engines(
             row["ratio"] = b["harness"] / b["bare"]
         if b["harness_cpu"] and b["bare_cpu"]:
             row["ratio_cpu"] = b["harness_cpu"] / b["bare_cpu"]
+        if above_aim(row):
+            row["breakdown_us"] = breakdown(cases[i][1])  # type: ignore[arg-type]
     return [row for row, _ in cases]
+
+
+def above_aim(row: dict[str, Any]) -> bool:
+    """Whether a row's wall or CPU ratio is above :data:`RATIO_AIM`."""
+    return any(r is not None and r > RATIO_AIM for r in (row["ratio"], row["ratio_cpu"]))
+
+
+def breakdown(p: Problem, steps: int = BREAKDOWN_STEPS, reps: int = BREAKDOWN_REPS
+              ) -> dict[str, float]:
+    """µs per step of the harness beyond the bare loop, by :data:`STAGES` (and ``bare``, the
+    bare loop's µs per step, and ``total``): interleaved CPU timings of ``steps`` steps of the
+    bare loop, :func:`time_stages` and the harness, best of ``reps`` each."""
+    best = [math.inf] * 5  # bare, the three stages, harness
+    for _ in range(max(1, reps)):
+        times = (time_bare(p, steps)[1], *time_stages(p, steps), _harness_run(p, steps)[1])
+        best = [min(a, b) for a, b in zip(best, times, strict=True)]
+    us = [t / steps * 1e6 for t in best]
+    out = {name: us[k + 1] - us[k] for k, name in enumerate(STAGES)}
+    out["total"] = us[4] - us[0]
+    out["bare"] = us[0]
+    return out
 
 
 def bench_reference(steps: int = DEFAULT_STEPS, reps: int = DEFAULT_REPS,

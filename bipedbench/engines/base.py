@@ -39,6 +39,10 @@ Optional methods (the driver and the benchmark use them when present; "n/a" othe
   floats ``(p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z)``, bit-identical to it. The stepped
   driver then evaluates the shared law without building and unpacking two arrays per step
   (about 1 µs of a 5–10 µs engine step).
+* ``step_flat(target_pos, target_vel, foot_forces)`` and ``foot_grf_flat()``: ``step`` and
+  ``foot_grf()`` on plain floats (the targets as lists of 4, the forces as (F0x, F0z, F1x,
+  F1z) N), bit-identical to them (:class:`FlatStep`): the stepped driver then builds no small
+  arrays per step.
 * ``bare_loop(n_steps, targets_pos, targets_vel)``: advance ``n_steps`` steps from the
   current state in the tightest loop the engine's raw API allows, doing the same work as
   ``step`` (the targets, in ``shared`` mode the shared law of
@@ -165,6 +169,20 @@ class FlatFeet(Protocol):
     """An adapter with the optional ``foot_state_flat()`` (the driver's fast path)."""
 
     def foot_state_flat(self) -> tuple[float, ...]: ...
+
+
+@runtime_checkable
+class FlatStep(Protocol):
+    """An adapter with the optional plain-float step (the stepped driver's fast path):
+    ``step_flat(target_pos, target_vel, foot_forces)`` is ``step`` with the targets as lists of
+    4 floats (m, m/s) and the shared foot forces as (F0x, F0z, F1x, F1z) N (None outside shared
+    mode); ``foot_grf_flat()`` is ``foot_grf()`` as (F0x, F0z, F1x, F1z) N. Both are
+    bit-identical to the array forms and spare the driver two arrays per step."""
+
+    def step_flat(self, target_pos: list[float], target_vel: list[float],
+                  foot_forces: tuple[float, float, float, float] | None) -> None: ...
+
+    def foot_grf_flat(self) -> tuple[float, float, float, float]: ...
 
 
 @runtime_checkable

@@ -145,13 +145,15 @@ class DartEngine(AdapterBase):
         world.setTimeStep(self.dt)
         self._world = world
 
-        self._jf = np.zeros(4)
         #: shank0, shank1, foot0, foot1 when joint forces must come from body wrenches
         self._slide_bodies = (*shanks, *feet) if self._mode == "native" else None
-        self._grf = np.zeros((2, 2))
+        self._grf = (0.0, 0.0, 0.0, 0.0)  #: native: (F0x, F0z, F1x, F1z) N of the last step
         self._grf_valid = True
-        self._given: list | None = None  #: shared mode: the foot forces of the last step
+        #: shared mode: the foot forces (F0x, F0z, F1x, F1z) N of the last step
+        self._given: tuple[float, ...] | None = None
         self._foot_names: dict[str, int] = {}
+        #: collision object -> the foot (0, 1) its shape is, or None (ground), as met
+        self._object_legs: dict = {}
         #: the feet's and the ground's ShapeNode wrappers, held so that dartpy (pybind11) hands
         #: these same objects back from ``CollisionObject.getShapeFrame()``: ``foot_grf`` then
         #: tells the feet by identity (a ``getName()`` costs ~4 µs, a whole engine step ~10)
@@ -162,6 +164,10 @@ class DartEngine(AdapterBase):
         elif self._mode not in ("shared", "off"):
             raise ValueError(f"unknown contact mode '{self._mode}'")
         self._f3 = [np.zeros(3), np.zeros(3)]
+        #: what :meth:`step_flat` needs, bound once
+        self._hot = (skel.getPositions, skel.setCommands, world.step, feet[0].setExtForce,
+                     feet[1].setExtForce, *self._f3, self._cmd, self._inv_dt,
+                     self._mode == "off")
         self._q: np.ndarray | None = None
         self._qd: np.ndarray | None = None
 
@@ -239,26 +245,33 @@ class DartEngine(AdapterBase):
     def step(
         self, target_pos: np.ndarray, target_vel: np.ndarray, foot_forces: np.ndarray | None
     ) -> None:
-        skel = self._skel
-        q = self._q if self._q is not None else skel.getPositions()  # velocities not needed
+        tp = (target_pos.tolist() if isinstance(target_pos, np.ndarray)
+              else [float(v) for v in target_pos])
+        self.step_flat(tp, [], None if foot_forces is None
+                       else tuple(np.asarray(foot_forces, dtype=float).ravel().tolist()))
+
+    def step_flat(self, tp: list[float], tv: list[float],
+                  forces: tuple[float, float, float, float] | None) -> None:
+        """:meth:`step` on plain floats (the driver's fast path): the slide targets ``tp`` m
+        (``tv`` unused: the velocity actuators close each step on the position); in shared mode
+        the foot forces (F0x, F0z, F1x, F1z) N, else None."""
+        get_q, set_commands, world_step, set_f0, set_f1, f0, f1, cmd, inv, off = self._hot
+        q = self._q if self._q is not None else get_q()  # velocities not needed
         _, _, _, _, k0, k1, a0, a1 = q.tolist()
-        t0, t1, t2, t3 = (target_pos.tolist() if isinstance(target_pos, np.ndarray)
-                          else [float(v) for v in target_pos])
-        inv, cmd = self._inv_dt, self._cmd  # (target − position)/dt, on floats
+        t0, t1, t2, t3 = tp
+        # (target − position)/dt, on floats
         cmd[4], cmd[5], cmd[6], cmd[7] = (t0 - k0) * inv, (t1 - k1) * inv, (t2 - a0) * inv, \
             (t3 - a1) * inv
-        skel.setCommands(cmd)
-        self._given = None
-        if foot_forces is not None:
-            f0, f1 = self._f3
-            self._given = given = foot_forces.tolist()
-            (f0[0], f0[1]), (f1[0], f1[1]) = given
+        set_commands(cmd)
+        self._given = forces
+        if forces is not None:
+            f0[0], f0[1], f1[0], f1[1] = forces
             # world-frame force at the foot body's origin, which is the foot point and its COM
-            self._feet[0].setExtForce(f0)
-            self._feet[1].setExtForce(f1)
-        self._world.step(False)
+            set_f0(f0)
+            set_f1(f1)
+        world_step(False)
         self._q = self._qd = None
-        self._grf_valid = foot_forces is not None or self._mode == "off"
+        self._grf_valid = forces is not None or off
 
     def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
         """The tightest raw-dartpy loop of the same work as ``step`` (the speed benchmark's floor).
@@ -314,37 +327,48 @@ class DartEngine(AdapterBase):
         self._q = self._qd = None
 
     def foot_grf(self) -> np.ndarray:
+        return np.array(self.foot_grf_flat()).reshape(2, 2)
+
+    def foot_grf_flat(self) -> tuple[float, float, float, float]:
+        """:meth:`foot_grf` as (F0x, F0z, F1x, F1z) N (the driver's fast path)."""
         if self._given is not None:  # shared: the forces given to the last step
-            return np.array(self._given, dtype=float)
+            return self._given
         if not self._grf_valid:
             self._grf_valid = True
-            names = self._foot_names
-            foot0, foot1 = self._foot_nodes
-            ground = self._ground_node
-            g = [0.0, 0.0, 0.0, 0.0]  # (x, z) of foot 0, then of foot 1
-            result = self._world.getLastCollisionResult()
-            for i in range(result.getNumContacts()):
-                contact = result.getContact(i)
+            legs = self._object_legs
+            g0x = g0z = g1x = g1z = 0.0
+            for contact in self._world.getLastCollisionResult().getContacts():
                 fx, fz, _ = contact.force.tolist()  # on the body of collisionObject1, world
-                frame = contact.collisionObject1.getShapeFrame()
-                # only the feet and the ground have shapes and self-collision is off, so a
-                # contact is foot–ground: when object 1 is a foot, object 2 is the ground
-                if frame is foot0 or frame is foot1:
-                    leg = 0 if frame is foot0 else 1
-                    g[2 * leg] += fx
-                    g[2 * leg + 1] += fz
-                    continue
-                for obj, sign in ((frame, 1.0),
-                                  (contact.collisionObject2.getShapeFrame(), -1.0)):
-                    if obj is ground:
+                obj = contact.collisionObject1
+                leg = legs[obj] if obj in legs else self._object_leg(obj)
+                if leg is None:  # object 1 is the ground: the force on object 2 is −force
+                    obj = contact.collisionObject2
+                    leg = legs[obj] if obj in legs else self._object_leg(obj)
+                    if leg is None:
                         continue
-                    leg = 0 if obj is foot0 else 1 if obj is foot1 else names.get(obj.getName())
-                    if leg is not None:
-                        g[2 * leg] += sign * fx
-                        g[2 * leg + 1] += sign * fz
-            grf = self._grf
-            grf[0, 0], grf[0, 1], grf[1, 0], grf[1, 1] = g
-        return self._grf.copy()
+                    fx, fz = -fx, -fz
+                if leg == 0:
+                    g0x += fx
+                    g0z += fz
+                else:
+                    g1x += fx
+                    g1z += fz
+            self._grf = (g0x, g0z, g1x, g1z)
+        return self._grf
+
+    def _object_leg(self, obj) -> int | None:
+        """The foot (0, 1) whose shape collision object ``obj`` holds, or None; remembered.
+
+        Only the feet and the ground have shapes and self-collision is off, so a contact is
+        foot–ground. The feet's ShapeNodes are told by identity (dartpy hands back the
+        wrappers held in ``_foot_nodes``), a shape not held by its name.
+        """
+        frame = obj.getShapeFrame()
+        foot0, foot1 = self._foot_nodes
+        leg = (0 if frame is foot0 else 1 if frame is foot1 else None if frame is self._ground_node
+               else self._foot_names.get(frame.getName()))
+        self._object_legs[obj] = leg
+        return leg
 
     def joint_forces(self) -> np.ndarray:
         """Forces of (knee0, knee1, ankle0, ankle1) over the last step, N, + = lengthening.
@@ -357,10 +381,7 @@ class DartEngine(AdapterBase):
         """
         if self._slide_bodies is None:
             return self._skel.getForces()[4:]
-        out = self._jf
-        for k, body in enumerate(self._slide_bodies):
-            out[k] = -body.getBodyForce()[4]
-        return out.copy()
+        return np.array([-body.getBodyForce().item(4) for body in self._slide_bodies])
 
     def close(self) -> None:
         self._world.removeAllSkeletons()

@@ -10,6 +10,7 @@ How every part of the spec maps onto the engine, and why: ``docs/engines/pymunk.
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pymunk
@@ -30,6 +31,11 @@ from bipedbench.engines.pymunk_model import (
     build,
     teardown,
 )
+
+#: the body rows as raw doubles (:meth:`PymunkEngine._snapshot`), decoded
+_ROWS = struct.Struct(f"{NF}d")
+#: from the raw rows: (x, y, vx, vy) of foot 0, then of foot 1
+_FEET = struct.Struct(f"{(STRIDE * FOOT[0] + 1) * 8}x4d{(STRIDE * (FOOT[1] - FOOT[0]) - 4) * 8}x4d")
 
 
 class PymunkEngine(AdapterBase):
@@ -64,8 +70,8 @@ class PymunkEngine(AdapterBase):
         self.legs = Legs.of(spec)
         self._rows = BodyRows()
         self._contacts = ContactImpulses() if self.native else None
-        self._grf = [[0.0, 0.0], [0.0, 0.0]]
-        self._ext = [[0.0, 0.0], [0.0, 0.0]]  # shared foot forces of the last step
+        #: (F0x, F0z, F1x, F1z) N of the last step: the native contact's, the shared forces given
+        self._grf = self._ext = (0.0, 0.0, 0.0, 0.0)
         q = np.zeros(NQ)
         q[1] = self.legs.s0  # hip above a foot at the origin
         self.set_state(q, np.zeros(NQ))
@@ -89,10 +95,25 @@ class PymunkEngine(AdapterBase):
         self._slide_ptrs = model.slide_ptrs
         self._foot_ptrs = model.foot_ptrs
         self._foot_ids = model.foot_ids
+        self._fill, self._rows_raw = self._rows.filler(self._sp)
+        if self._contacts is not None:
+            self._arbiters = self._contacts.reader(self._sp, self._foot_ids, self.dt)
+        #: what :meth:`step_flat` needs, bound once
+        self._hot = (self.dt, self.legs.knee_base, self.legs.ankle_base, *self._slide_ptrs,
+                     lib.cpPivotJointSetAnchorA, lib.cpBodySetForce, *self._foot_ptrs,
+                     lib.cpSpaceStep, *self._fill, self._rows_raw)
 
     def _read(self) -> list[float]:
         """All bodies' (angle, x, y, vx, vy, w), flattened, 7 rows of 6."""
         return self._rows.read(self._sp)
+
+    def _snapshot(self) -> bytes:
+        """:meth:`_read`'s rows as raw doubles (:data:`_ROWS` decodes them): a copy of the batch
+        buffer, which the per-step loop keeps instead of 42 float objects."""
+        fa, each, sp, fn, data = self._fill
+        fa.num = 0
+        each(sp, fn, data)
+        return self._rows_raw[:]
 
     def _write(self, rows: list[float], velocities: bool = True) -> None:
         for k, b in enumerate(self.bodies):
@@ -136,12 +157,10 @@ class PymunkEngine(AdapterBase):
         if self._read() != rows:  # the batch reader walks the bodies in insertion order
             raise RuntimeError("pymunk's batch body order differs from the insertion order")
         self._rows0 = rows  # the state at t0; its half step is pending
-        self._new = rows
-        self._old = rows
+        self._new = self._old = _ROWS.pack(*rows)  # raw rows after / before the last step
         self._q0 = (q, qd)
         self._fresh = True
-        self._ext = [[0.0, 0.0], [0.0, 0.0]]
-        self._grf = [[0.0, 0.0], [0.0, 0.0]]
+        self._grf = self._ext = (0.0, 0.0, 0.0, 0.0)
         self._jf = [math.nan] * 4  # no step taken yet
 
     def get_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -150,7 +169,7 @@ class PymunkEngine(AdapterBase):
         Velocities are the mean of the stored (mid-step) velocities before and after the
         last step; right after :meth:`set_state` both are the given ones.
         """
-        p, o = self._new, self._old
+        p, o = _ROWS.unpack(self._new), _ROWS.unpack(self._old)
         x, z = p[1], p[2]
         vx, vz = 0.5 * (p[3] + o[3]), 0.5 * (p[4] + o[4])
         q = [x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -180,14 +199,12 @@ class PymunkEngine(AdapterBase):
         that velocity are returned, and the shared law is evaluated where it acts. Right
         after :meth:`set_state` (the first step's half-kick acts at x0): the given state.
         """
-        p = self._new
-        a, b = STRIDE * FOOT[0], STRIDE * FOOT[1]
-        vax, vaz, vbx, vbz = p[a + 3], p[a + 4], p[b + 3], p[b + 4]
+        pax, paz, vax, vaz, pbx, pbz, vbx, vbz = _FEET.unpack_from(self._new)
         if self._fresh:
-            return p[a + 1], p[a + 2], p[b + 1], p[b + 2], vax, vaz, vbx, vbz
+            return pax, paz, pbx, pbz, vax, vaz, vbx, vbz
         dt = self.dt
-        return (p[a + 1] + vax * dt, p[a + 2] + vaz * dt, p[b + 1] + vbx * dt,
-                p[b + 2] + vbz * dt, vax, vaz, vbx, vbz)
+        return (pax + vax * dt, paz + vaz * dt, pbx + vbx * dt, pbz + vbz * dt,
+                vax, vaz, vbx, vbz)
 
     # ------------------------------------------------------------------ stepping
     def _aim(self, targets: list[float]) -> None:
@@ -200,7 +217,7 @@ class PymunkEngine(AdapterBase):
         set_anchor(a0, (0.0, -(ab + targets[2])))
         set_anchor(a1, (0.0, -(ab + targets[3])))
 
-    def _half_step(self, target_pos: list[float], forces: list | None) -> None:
+    def _half_step(self, target_pos: list[float], forces: tuple[float, ...] | None) -> None:
         """v(t0) -> v(t0 + dt/2): a dt/2 step that ends at x0, then x0 restored exactly."""
         rows = self._rows0
         h = 0.5 * self.dt
@@ -214,11 +231,11 @@ class PymunkEngine(AdapterBase):
         self._aim([0.5 * (float(q0[4 + j]) + target_pos[j]) for j in range(4)])
         if forces is not None:
             set_force = lib.cpBodySetForce
-            set_force(self._foot_ptrs[0], forces[0])
-            set_force(self._foot_ptrs[1], forces[1])
+            set_force(self._foot_ptrs[0], (forces[0], forces[1]))
+            set_force(self._foot_ptrs[1], (forces[2], forces[3]))
         self.space.step(h)
         self._write(rows, velocities=False)
-        self._new = self._read()
+        self._new = self._snapshot()
         self._fresh = False
 
     def step(
@@ -231,29 +248,33 @@ class PymunkEngine(AdapterBase):
               else np.asarray(target_vel, dtype=float).tolist())
         forces = None
         if self.shared:
-            forces = ([[0.0, 0.0], [0.0, 0.0]] if foot_forces is None
-                      else foot_forces.tolist() if type(foot_forces) is ndarray
-                      else np.asarray(foot_forces, dtype=float).tolist())
+            forces = ((0.0, 0.0, 0.0, 0.0) if foot_forces is None
+                      else tuple(np.asarray(foot_forces, dtype=float).ravel().tolist()))
+        self.step_flat(tp, tv, forces)
+
+    def step_flat(self, tp: list[float], tv: list[float],
+                  forces: tuple[float, float, float, float] | None) -> None:
+        """:meth:`step` on plain floats (the driver's fast path): the slide targets ``tp`` m and
+        ``tv`` m/s; in shared mode the foot forces (F0x, F0z, F1x, F1z) N, else None."""
         if self._fresh:
             self._half_step(tp, forces)
-        dt = self.dt
+        (dt, kb, ab, k0, k1, a0, a1, set_anchor, set_force, f0p, f1p, space_step,
+         fa, each, sp, fn, data, raw) = self._hot
         # the solve now fixes where the NEXT step ends: aim at the program at t + 2 dt
         # (what _aim does, inlined: this is the hot path)
-        kb, ab = self.legs.knee_base, self.legs.ankle_base
-        k0, k1, a0, a1 = self._slide_ptrs
-        set_anchor = lib.cpPivotJointSetAnchorA
         set_anchor(k0, (0.0, -(kb + (tp[0] + dt * tv[0]))))
         set_anchor(k1, (0.0, -(kb + (tp[1] + dt * tv[1]))))
         set_anchor(a0, (0.0, -(ab + (tp[2] + dt * tv[2]))))
         set_anchor(a1, (0.0, -(ab + (tp[3] + dt * tv[3]))))
         if forces is not None:
-            set_force = lib.cpBodySetForce
-            set_force(self._foot_ptrs[0], forces[0])
-            set_force(self._foot_ptrs[1], forces[1])
-            self._ext = forces
-        lib.cpSpaceStep(self._sp, dt)
+            f0x, f0z, f1x, f1z = self._ext = forces
+            set_force(f0p, (f0x, f0z))
+            set_force(f1p, (f1x, f1z))
+        space_step(sp, dt)
         self._old = self._new
-        self._new = self._read()
+        fa.num = 0  # _snapshot, inlined
+        each(sp, fn, data)
+        self._new = raw[:]
         self._jf = None
         if self.native:
             self._read_contacts()
@@ -262,9 +283,10 @@ class PymunkEngine(AdapterBase):
         """The tightest raw-chipmunk loop of the same work as ``step`` (the speed benchmark's floor).
 
         Per step: the four slide anchors aimed as in ``step``; in shared mode both feet's
-        position and velocity from ``cpBodyGetPosition``/``cpBodyGetVelocity``, the shared
-        law at the end-of-step foot (as :meth:`foot_state`; its effective masses refreshed
-        once per recorded sample from the bodies, as the driver does) and ``cpBodySetForce``; then
+        position and velocity from the batch body reader into its buffer (decoded in place;
+        cheaper than ``cpBodyGetPosition``/``cpBodyGetVelocity``), the shared law at the
+        end-of-step foot (as :meth:`foot_state`; its effective masses refreshed once per
+        recorded sample from the bodies, as the driver does) and ``cpBodySetForce``; then
         ``cpSpaceStep``. The first step after :meth:`set_state` (its half step) and the last
         one go through :meth:`step` (the last one so that ``get_state`` has the body rows
         before and after it). No recording, no checks.
@@ -308,10 +330,10 @@ class PymunkEngine(AdapterBase):
                 set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
                 space_step(space, dt)
         else:
-            force, update, read, state = law.force, law.update_state, self._read, self.get_state
+            force, update, state = law.force, law.update_state, self.get_state
             f0p, f1p = self._foot_ptrs
-            get_pos, get_vel, set_force = lib.cpBodyGetPosition, lib.cpBodyGetVelocity, \
-                lib.cpBodySetForce
+            set_force, feet, raw = lib.cpBodySetForce, _FEET.unpack_from, self._rows_raw
+            fa, each, sp, fn, data = self._fill
             for n in range(first, last):
                 t0, t1, t2, t3 = tps[n]
                 d0, d1, d2, d3 = tvs[n]
@@ -319,26 +341,56 @@ class PymunkEngine(AdapterBase):
                 set_anchor(k1, (0.0, -(kb + (t1 + dt * d1))))
                 set_anchor(a0, (0.0, -(ab + (t2 + dt * d2))))
                 set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
+                fa.num = 0
+                each(sp, fn, data)
                 if n % every == 0:  # the sample's positions (get_state's q reads only _new)
-                    self._new = read()
+                    self._new = raw[:]
                     update(state()[0])
-                pa, va, pb, vb = get_pos(f0p), get_vel(f0p), get_pos(f1p), get_vel(f1p)
-                vax, vay, vbx, vby = va.x, va.y, vb.x, vb.y
-                f0x, f0z, _ = force(pa.x + vax * dt, pa.y + vay * dt, vax, vay)
-                f1x, f1z, _ = force(pb.x + vbx * dt, pb.y + vby * dt, vbx, vby, 1)
+                pax, pay, vax, vay, pbx, pby, vbx, vby = feet(raw)
+                f0x, f0z, _ = force(pax + vax * dt, pay + vay * dt, vax, vay)
+                f1x, f1z, _ = force(pbx + vbx * dt, pby + vby * dt, vbx, vby, 1)
                 set_force(f0p, (f0x, f0z))
                 set_force(f1p, (f1x, f1z))
                 space_step(space, dt)
-        self._new = self._read()
+        self._new = self._snapshot()
         harness_step(last)
 
     def _read_contacts(self) -> None:
-        """Each foot's contact impulse of the last step / dt (the arbiters' total impulse)."""
-        self._grf = self._contacts.grf(self._sp, self._foot_ids, self.dt)
+        """Each foot's ground force over the last step: its arbiters' total impulse / dt
+        (:meth:`.ContactImpulses.reader`), the arrays read element by element (a step has 0 to
+        2 arbiters; unpacking them costs more)."""
+        fa, ia, each, sp, fn, data, f0, f1, inv = self._arbiters
+        fa.num = 0
+        ia.num = 0
+        each(sp, fn, data)
+        g0x = g0z = g1x = g1z = 0.0
+        n = ia.num
+        if n:
+            ids, imp = ia.arr, fa.arr
+            for k in range(0, n - 1, 2):
+                a, b = ids[k], ids[k + 1]
+                # total_impulse is the impulse on body a (a foot: circles sort first)
+                if a == f0 or a == f1:
+                    sign = inv
+                elif b == f0 or b == f1:
+                    a, sign = b, -inv
+                else:
+                    continue
+                if a == f0:
+                    g0x += sign * imp[k]
+                    g0z += sign * imp[k + 1]
+                else:
+                    g1x += sign * imp[k]
+                    g1z += sign * imp[k + 1]
+        self._grf = (g0x, g0z, g1x, g1z)
 
     def foot_grf(self) -> np.ndarray:
         """Ground force on each foot over the last step (shared: the forces given)."""
-        return np.array(self._ext if self.shared else self._grf, dtype=float)
+        return np.array(self._ext if self.shared else self._grf, dtype=float).reshape(2, 2)
+
+    def foot_grf_flat(self) -> tuple[float, float, float, float]:
+        """:meth:`foot_grf` as (F0x, F0z, F1x, F1z) N (the driver's fast path)."""
+        return self._ext if self.shared else self._grf
 
     def joint_forces(self) -> np.ndarray:
         """Signed slide forces from the momentum balance of shank and foot over the step.
@@ -349,7 +401,7 @@ class PymunkEngine(AdapterBase):
         if self._jf is not None:
             return np.array(self._jf)
         inv, g = 1.0 / self.dt, self.g
-        p, o = self._new, self._old
+        p, o = _ROWS.unpack(self._new), _ROWS.unpack(self._old)
         ext = self._ext if self.shared else self._grf if self.native else None
         out = [0.0, 0.0, 0.0, 0.0]
         mf, ms = self.legs.m_foot, self.legs.m_shank
@@ -361,8 +413,8 @@ class PymunkEngine(AdapterBase):
             fx = mf * (p[ft + 3] - o[ft + 3]) * inv
             fz = mf * ((p[ft + 4] - o[ft + 4]) * inv + g)
             if ext is not None:
-                fx -= ext[i][0]
-                fz -= ext[i][1]
+                fx -= ext[2 * i]
+                fz -= ext[2 * i + 1]
             # the knee's force on the shank (the ankle pulls the shank by -f)
             kx = ms * (p[sh + 3] - o[sh + 3]) * inv + fx
             kz = ms * ((p[sh + 4] - o[sh + 4]) * inv + g) + fz

@@ -252,6 +252,13 @@ class BodyRows(_Batched):
         lib.cpSpaceEachBody(sp, self._fn, self._data)
         return ffi.unpack(fa.arr, NF)
 
+    def filler(self, sp) -> tuple:
+        """What the adapter's per-step snapshot binds once: (float array, the body walk, ``sp``,
+        the iterator, its record) and the float array's NF doubles as a buffer (never
+        reallocated): walking refills it, copying the buffer snapshots the rows."""
+        return (self._float, lib.cpSpaceEachBody, sp, self._fn, self._data), \
+            ffi.buffer(self._float.arr, 8 * NF)
+
 
 class ContactImpulses(_Batched):
     """Each foot's ground force over the last step by pymunk.batch's arbiter iterator."""
@@ -259,32 +266,10 @@ class ContactImpulses(_Batched):
     def __init__(self) -> None:
         super().__init__(_ARB_FIELDS, 8, 8, "pmSpaceArbiterIteratorFuncBatched")
 
-    def grf(self, sp, foot_ids: tuple[int, int], dt: float) -> list[list[float]]:
-        """[[F_x, F_z] N per foot]: the feet's arbiters' total impulse in ``sp`` / dt."""
-        fa, ia = self._float, self._int
-        fa.num = 0
-        ia.num = 0
-        lib.cpSpaceEachCachedArbiter(sp, self._fn, self._data)
-        g0x = g0z = g1x = g1z = 0.0
-        n = ia.num // 2
-        if n:
-            ids = ffi.unpack(ia.arr, 2 * n)
-            imp = ffi.unpack(fa.arr, 2 * n)
-            f0, f1 = foot_ids
-            inv = 1.0 / dt
-            for k in range(n):
-                a, b = ids[2 * k], ids[2 * k + 1]
-                # total_impulse is the impulse on body a (a foot: circles sort first)
-                if a == f0 or a == f1:
-                    sign = inv
-                elif b == f0 or b == f1:
-                    a, sign = b, -inv
-                else:
-                    continue
-                if a == f0:
-                    g0x += sign * imp[2 * k]
-                    g0z += sign * imp[2 * k + 1]
-                else:
-                    g1x += sign * imp[2 * k]
-                    g1z += sign * imp[2 * k + 1]
-        return [[g0x, g0z], [g1x, g1z]]
+    def reader(self, sp, foot_ids: tuple[int, int], dt: float) -> tuple:
+        """What the adapter's per-step contact read binds once: (float array, int array, the
+        arbiter walk, ``sp``, the iterator, its record, foot 0's id, foot 1's id, 1/dt). The
+        float array holds each arbiter's total impulse (on its body a: a foot, circles sort
+        first), the int array the two bodies' ids."""
+        return (self._float, self._int, lib.cpSpaceEachCachedArbiter, sp, self._fn, self._data,
+                *foot_ids, 1.0 / dt)

@@ -29,6 +29,7 @@ from bipedbench.engines.base import (
     ContactSwitches,
     EngineAdapter,
     FlatFeet,
+    FlatStep,
     SimSetup,
     mode_capability,
     terrain_unsupported,
@@ -218,9 +219,11 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     :mod:`bipedbench.app.bench`): one outer iteration per sample, methods bound once, the law
     on plain floats (``ContactLaw.force``, fed by the adapter's optional
     ``foot_state_flat()`` when it has one; ``ContactLaw.feet`` only for the stateful
-    touchdown rule), the native GRF summed in floats and stored once per sample, and the
-    fall test on floats with :func:`fall_reason` called only when it may fire. The results
-    are bit-identical to the straightforward loop (same operations in the same order).
+    touchdown rule), the targets and foot forces handed over and read back as plain floats
+    when the adapter has :class:`FlatStep`, the native GRF summed in floats, a window's force
+    extremes and GRF mean gathered as floats and stored in the arrays once at the end, and
+    the fall test on floats with :func:`fall_reason` called only when it may fire. The
+    results are bit-identical to the straightforward loop (same operations in the same order).
     """
     shared = setup.mode == "shared"
     law = ContactLaw(setup.contact, setup.ground, setup.dt, setup.spec) if shared else None
@@ -233,6 +236,8 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     forces = np.zeros((2, 2)) if shared else None
     get_state, foot_state, step = adapter.get_state, adapter.foot_state, adapter.step
     foot_grf, joint_forces = adapter.foot_grf, adapter.joint_forces
+    step_flat = adapter.step_flat if isinstance(adapter, FlatStep) else None
+    grf_flat = adapter.foot_grf_flat if step_flat is not None else None
     plain = shared and not law.gated  # the stateless law: two force() calls on floats
     # optional adapter fast path (see bipedbench.engines.base): the feet as 8 floats
     flat = adapter.foot_state_flat if plain and isinstance(adapter, FlatFeet) else None
@@ -249,6 +254,10 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
     # when a step's force acts, from the step's start
     t_off = getattr(adapter, "foot_state_lag", 0.0) * dt if shared else 0.5 * dt
     g00 = g01 = g10 = g11 = 0.0  # native: running sums of foot_grf() / every over a sample
+    # per finished sample window: its (n_max, n_min, z_max, z_min) and native GRF mean
+    extremes: list[tuple[float, ...]] = []
+    means: list[tuple[float, float, float, float]] = []
+    window, window_grf = extremes.append, means.append
     r = -1
     try:
         for start in range(0, n_steps, every):
@@ -273,6 +282,8 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                     base, next_section = n, n + per
                     targets_pos, targets_vel = program.arrays(
                         (np.arange(n, min(n + per, n_steps)) + 1) * dt)
+                    if step_flat is not None:
+                        targets_pos, targets_vel = targets_pos.tolist(), targets_vel.tolist()
                 if shared:
                     if flat is not None:
                         p0x, p0z, p1x, p1z, v0x, v0z, v1x, v1z = flat()
@@ -289,13 +300,22 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                             feet(pos, vel, forces)
                             (f0x, f0z), (f1x, f1z) = forces.tolist()
                             fn0, fn1 = f0x * nx + f0z * nz, f1x * nx + f1z * nz
-                    forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
-                    if n == start:
-                        grf[r] = forces
-                    step(targets_pos[n - base], targets_vel[n - base], forces)
+                    if step_flat is not None:
+                        if n == start:
+                            grf[r] = ((f0x, f0z), (f1x, f1z))
+                        step_flat(targets_pos[n - base], targets_vel[n - base], (f0x, f0z, f1x, f1z))
+                    else:
+                        forces[0, 0], forces[0, 1], forces[1, 0], forces[1, 1] = f0x, f0z, f1x, f1z
+                        if n == start:
+                            grf[r] = forces
+                        step(targets_pos[n - base], targets_vel[n - base], forces)
                 else:
-                    step(targets_pos[n - base], targets_vel[n - base], None)
-                    (f0x, f0z), (f1x, f1z) = foot_grf().tolist()
+                    if step_flat is not None:
+                        step_flat(targets_pos[n - base], targets_vel[n - base], None)
+                        f0x, f0z, f1x, f1z = grf_flat()
+                    else:
+                        step(targets_pos[n - base], targets_vel[n - base], None)
+                        (f0x, f0z), (f1x, f1z) = foot_grf().tolist()
                     g00 += f0x / every
                     g01 += f0z / every
                     g10 += f1x / every
@@ -340,17 +360,21 @@ def _run_stepped(adapter, program, setup: SimSetup, n_steps: int, every: int,
                 pf0, pf1 = fn0, fn1
                 if shared:
                     q0x, q0z, q1x, q1z = p0x, p0z, p1x, p1z
-            n_max[r] = hi0, hi1
-            n_min[r] = lo0, lo1
-            z_max[r] = zh0, zh1
-            z_min[r] = zl0, zl1
+            window((hi0, hi1, lo0, lo1, zh0, zh1, zl0, zl1))
             if not shared:
-                grf[r] = ((g00, g01), (g10, g11))
+                window_grf((g00, g01, g10, g11))
                 g00 = g01 = g10 = g11 = 0.0
     except BaseException:
         if not shared and r >= 0:
             grf[r] = ((g00, g01), (g10, g11))  # what the failed sample had gathered
         raise
+    finally:  # the finished windows' records, stored at once
+        if extremes:
+            e = np.array(extremes)
+            k = len(e)
+            n_max[:k], n_min[:k], z_max[:k], z_min[:k] = e[:, 0:2], e[:, 2:4], e[:, 4:6], e[:, 6:8]
+        if means:
+            grf[:len(means)] = np.array(means).reshape(-1, 2, 2)
     if not shared and n_steps % every:
         grf[r] *= every / (n_steps % every)  # the last interval was shorter
     return r + 1, None
