@@ -36,7 +36,7 @@ def test_scenario_is_the_published_walker(scen):
     b = scen.body
     assert (b.torso_mass, b.leg_mass, b.leg_length, b.leg_com, b.foot_offset) == (10, 5, 1, 0.5, 1)
     assert scen.ground.slope == pytest.approx(-math.radians(3))
-    assert scen.contact.touchdown == "ahead"
+    assert scen.contact.touchdown == "release"
     assert scen.contact.friction == "implicit"
     assert scen.gait.A == 0 and not scen.gait.knee
     assert scen.dt == 1e-4
@@ -491,10 +491,10 @@ def test_native_map_needs_a_native_contact(scen):
 
 def test_mujoco_native_contact_finds_the_passive_gait(scen, published):
     """MuJoCo's own (compliant) contact: the periodic gait converges (residual ≤ 1e-8), its
-    period and impact angle near the rigid model of this spec. Measured (dt = 1e-4, k = 1e6):
-    period +0.87 %, θ +0.06 % against it (+0.90 %, +0.07 % against the published cycle), so
-    the bounds are 1.2 % and 0.3 %; the clearance changes the period by < 1e-5 relative (1 to
-    4 cm measured)."""
+    period and impact angle near the rigid model of this spec. Measured (dt = 1e-4, k = 1e6,
+    v_eps = 1e-3): period +0.68 %, θ +0.34 % against it (+0.71 %, +0.35 % against the published
+    cycle), so the bounds are 1.2 % and 0.5 %; the clearance changes the period by < 1e-5
+    relative (1 to 4 cm measured)."""
     from bipedbench.studies.validation.compass import available_engines
 
     if "mujoco" not in available_engines(("mujoco",)):
@@ -504,7 +504,7 @@ def test_mujoco_native_contact_finds_the_passive_gait(scen, published):
     assert cyc.contact == "native"
     assert cyc.converged and cyc.residual <= 1e-8, (cyc.reason, cyc.history)
     assert cyc.period == pytest.approx(rigid.period, rel=0.012)
-    assert cyc.theta == pytest.approx(rigid.theta, rel=0.003)
+    assert cyc.theta == pytest.approx(rigid.theta, rel=0.005)
     assert cyc.period != pytest.approx(rigid.period, rel=1e-3)  # not the shared law's cycle
     assert 0 < cyc.impact_duration < 0.02 and cyc.max_multiplier < 1
 

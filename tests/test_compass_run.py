@@ -26,15 +26,15 @@ def test_run_walks_on_the_stored_cycle(mujoco_run):
 
 
 def test_post_impact_rates_match_the_rigid_model(mujoco_run):
-    """The run's post-impact rates (median over steady steps) are the rigid model's within
-    2 % (the landing leg) and 3 % (the trailing leg, read ~4 ms after the touchdown, at the
-    first 1 ms sample where the landing foot has stopped), the impact lasting a few ms."""
+    """The run's effective post-impact rates (median over steady steps: the state 60 ms after
+    each touchdown carried back to it by the rigid swing flow) are the rigid model's within
+    2 %, the impact lasting a few ms."""
     _, rec = mujoco_run
     fields = run_fields(rec)
     assert set(fields) == {*FIELDS, *(f"{f}_spread" for f in FIELDS)}
     rigid = RigidCompass.from_spec(rec.scenario.body, rec.scenario.ground.slope).limit_cycle()
     trailing, landing = rigid.post[2], rigid.post[3]
-    assert fields["post_impact_phid_trailing_rad_s"] == pytest.approx(trailing, rel=0.03)
+    assert fields["post_impact_phid_trailing_rad_s"] == pytest.approx(trailing, rel=0.02)
     assert fields["post_impact_phid_landing_rad_s"] == pytest.approx(landing, rel=0.02)
     assert 0.001 < fields["impact_duration_s"] < 0.01
     assert fields["post_impact_phid_landing_rad_s_spread"] < 1e-2

@@ -282,3 +282,21 @@ def test_hunt_crossley_touchdown_force_starts_from_zero(engine):
         assert 0 < force <= HC.k * v * 1e-4 * (1 + HC.d * v) * 1.05, (force, v)
     for force, v in kv:
         assert force == pytest.approx(ContactParams().c * v, rel=0.1), (force, v)
+
+
+@pytest.mark.parametrize("rule", ["ahead", "release"])
+def test_release_lifts_the_foot_behind_at_the_other_touchdown(rule):
+    """Foot 1 stands at x = 0; foot 0, ahead at x = 0.3, touches down. Under ``release`` foot 1
+    then takes no force (and a start with both feet in the ground releases the one behind);
+    under ``ahead`` both carry load."""
+    law = ContactLaw(ContactParams(touchdown=rule), Ground())
+    out = np.zeros((2, 2))
+    vel = np.zeros((2, 2))
+    law.feet(np.array([[0.3, 0.01], [0.0, -1e-3]]), vel, out)  # foot 0 in the air, ahead
+    assert out[0].tolist() == [0.0, 0.0] and out[1, 1] > 0
+    law.feet(np.array([[0.3, -1e-3], [0.0, -1e-3]]), vel, out)  # foot 0 lands
+    assert out[0, 1] > 0
+    assert (out[1].tolist() == [0.0, 0.0]) is (rule == "release")
+    start = ContactLaw(ContactParams(touchdown=rule), Ground())
+    start.feet(np.array([[0.3, -1e-3], [0.0, -1e-3]]), vel, out)  # both in the ground at once
+    assert out[0, 1] > 0 and (out[1].tolist() == [0.0, 0.0]) is (rule == "release")

@@ -216,8 +216,9 @@ def test_solver_iterations_follow_the_leg_halves_conditioning():
 def test_compass_spec_stands_still():
     """Regression: with 20 Gauss–Seidel iterations this double stance (legs vertical on the
     3° slope) blew up within 1 ms ("fell: leg 1 at 1.500 rad" after 9 steps). Now it follows
-    the reference's slow tip-over (legs at 2e-4 rad after 0.2 s) to 1e-6."""
-    scen = load_scenario("compass-gait")
+    the reference's slow tip-over to 1e-6. Both feet carry load (``touchdown = "ahead"``: the
+    scenario's ``release`` would lift one at the start)."""
+    scen = load_scenario("compass-gait").with_overrides({"contact.touchdown": "ahead"})
     rec = run("pymunk", scen, "shared", duration=0.2, record_dt=1e-3)
     ref = run("reference", scen, "shared", duration=0.2, record_dt=1e-3)
     assert rec.status == "walking", rec.reason

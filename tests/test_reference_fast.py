@@ -104,6 +104,16 @@ def test_slope_hunt_crossley_and_ahead_touchdowns_match_the_readable_solver():
     _assert_same_run(_tuned("level", closed_loop=False, **{"contact.touchdown": "ahead"}), 0.5)
 
 
+def test_release_touchdowns_match_the_readable_solver():
+    """The release rule: each touchdown lifts the foot behind (an "off" at the same instant)."""
+    scen = _tuned("level", closed_loop=False, **{"contact.touchdown": "release"})
+    _assert_same_run(scen, 1.2)
+    rec, switches = _run(scen, 1.2, True)
+    ons = [(t, f) for t, f, k, _ in switches if k == "on"]
+    offs = {(t, f) for t, f, k, _ in switches if k == "off"}
+    assert any((t, 1 - f) in offs for t, f in ons)  # a touchdown that released the other foot
+
+
 def test_blended_inputs_and_later_calls_match_the_readable_solver():
     """A step map's program (inputs u_−1, u_0 blended over the step), integrated in two calls:
     the second resumes the first's branch state and pending touchdown peaks."""

@@ -123,8 +123,23 @@ def implicit_slip(w: float, a: float) -> float:
     return math.copysign(x, w)
 
 
-#: states of a foot under the ``ahead`` touchdown rule
+#: states of a foot under the ``ahead`` and ``release`` touchdown rules
 DISARMED, ARMED, IN_CONTACT = 0, 1, 2
+
+
+def released(modes: list[int], along0: float, along1: float,
+             before: list[int] | None = None) -> list[int]:
+    """The feet's states under the ``release`` rule: a foot in contact behind the other (``along``:
+    m along the ground) is disarmed when the other has just touched down (it was not in contact
+    in ``before``), or, with no ``before`` (a start), whenever both are in contact."""
+    out = list(modes)
+    if out[0] == out[1] == IN_CONTACT:
+        for lead, behind in ((0, 1), (1, 0)):
+            ahead = (along0 >= along1) if lead == 0 else (along1 >= along0)
+            if ahead and (before is None or before[lead] != IN_CONTACT):
+                out[behind] = DISARMED
+                break
+    return out
 
 
 class ContactLaw:
@@ -133,10 +148,11 @@ class ContactLaw:
     :meth:`force` is the law for one foot. :meth:`feet` evaluates both feet and
     applies the touchdown rule: with ``touchdown = "ahead"`` a foot out of contact is
     *disarmed* while it is behind the other foot along the ground's nominal tangent (its
-    contact is ignored),
-    *armed* once it passes ahead, and in contact from its next touchdown until its normal
-    force returns to zero. That state and, for implicit friction, each foot's slip and
-    friction impulse of its previous call (Δv_free) are the law's only memory: one law per run.
+    contact is ignored), *armed* once it passes ahead, and in contact from its next touchdown
+    until its normal force returns to zero. ``touchdown = "release"`` adds: a foot's touchdown
+    disarms the other foot, in contact behind it (as does a start with both feet in contact).
+    That state and, for implicit friction, each foot's slip and friction impulse of its
+    previous call (Δv_free) are the law's only memory: one law per run.
     """
 
     def __init__(self, params: ContactParams, ground: Terrain, dt: float | None = None,
@@ -148,7 +164,8 @@ class ContactLaw:
         self.ground = ground
         self._n = ground.normal
         self._piece = ground.frame_lookup()  #: px m -> the piece under it, (x0, z0, nx, nz)
-        self.gated = params.touchdown == "ahead"
+        self.gated = params.touchdown in ("ahead", "release")
+        self.release = params.touchdown == "release"
         self._state: list[int] | None = None
         self._k, self._c, self._kd = normal_terms(params)
         self._mu, self._v_eps = params.mu, params.v_eps
@@ -222,8 +239,13 @@ class ContactLaw:
             if self._state is None:
                 self._state = [self.initial_state(f[2], a, b)
                                for f, a, b in ((f0, along0, along1), (f1, along1, along0))]
+                if self.release:
+                    self._state = released(self._state, along0, along1)
+            was = list(self._state) if self.release else None
             s0 = self._step_state(0, f0[2], along0 >= along1)
             s1 = self._step_state(1, f1[2], along1 >= along0)
+            if was is not None:
+                s0, s1 = self._state = released(self._state, along0, along1, was)
             if s0 != IN_CONTACT:
                 f0 = self._gated_off(0)
             if s1 != IN_CONTACT:

@@ -146,10 +146,13 @@ class ContactParams:
     v_eps: float = num(0.01, positive(10.0, "m/s"), "m/s, tanh regularization of friction")
     touchdown: str = field(
         default="anywhere",
-        metadata={"choices": ("anywhere", "ahead"),
+        metadata={"choices": ("anywhere", "ahead", "release"),
                   "doc": "anywhere: a foot touches down wherever it meets the ground; ahead: a "
                          "foot out of contact may touch down only once it is ahead of the other "
-                         "foot along the ground (the compass gait's scuffing treatment)"},
+                         "foot along the ground (the compass gait's scuffing treatment); release: "
+                         "ahead, and a foot's touchdown also releases the other foot, behind it, "
+                         "from the ground (the rigid compass model's instant transfer of support: "
+                         "the trailing foot takes no part in the heel strike)"},
     )
     law: str = field(
         default="kelvin-voigt",

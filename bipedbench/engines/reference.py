@@ -30,7 +30,7 @@ from typing import ClassVar
 import numpy as np
 
 import bipedbench
-from bipedbench.core.contact import ARMED, DISARMED, IN_CONTACT
+from bipedbench.core.contact import ARMED, DISARMED, IN_CONTACT, released
 from bipedbench.core.state import ANKLE0, KNEE0, NQ, PHI0, X, Z
 from bipedbench.engines.base import AdapterBase, Capability, NativeMapping, SimSetup
 from bipedbench.engines.reference_dynamics import Slides, WalkerDynamics
@@ -69,7 +69,8 @@ class ReferenceEngine(AdapterBase):
         self._physics: np.ndarray | None = None  # the compiled solver's parameter array
         self.dynamics = WalkerDynamics(setup)
         self.contact_on = setup.mode == "shared"
-        self.gated = setup.contact.touchdown == "ahead"
+        self.gated = setup.contact.touchdown in ("ahead", "release")
+        self.release = setup.contact.touchdown == "release"
         self._modes: list[int] | None = None  # per foot: DISARMED, ARMED or IN_CONTACT
         self.t = 0.0
         self.y = np.zeros(8)  # x, z, phi0, phi1 and their rates
@@ -152,7 +153,17 @@ class ReferenceEngine(AdapterBase):
             else:
                 ahead = not self.gated or along >= feet[1 - i][2]
                 modes.append(ARMED if ahead else DISARMED)
-        return modes
+        return released(modes, feet[0][2], feet[1][2]) if self.release else modes
+
+    def _release(self, before: list[int], modes: list[int], slides: Slides) -> None:
+        """The ``release`` rule after this instant's switches (``before``: the modes before
+        them): a foot behind the one that just touched down leaves the ground, logged."""
+        along = [self.dynamics.foot(i, self.t, self.y, slides)[2] for i in (0, 1)]
+        for i, mode in enumerate(released(modes, along[0], along[1], before)):
+            if mode != modes[i]:
+                was_on = modes[i] == IN_CONTACT
+                modes[i] = mode
+                self._log_switch(i, was_on, modes, slides)
 
     def _crossed(self, i: int, modes: list[int], slides: Slides, t_prev: float, y_prev) -> bool:
         """Whether foot i's guard went from its near side at ``t_prev`` (the last step's start) to
@@ -249,12 +260,15 @@ class ReferenceEngine(AdapterBase):
             self.y = sol.y[:, -1].copy()
             self.t = t_stop
             if sol.status == 1:  # a contact switch: move that foot to its next state
+                before = list(modes)
                 for i in (0, 1):
                     if len(sol.t_events[i]) or self._crossed(i, modes, slides, sol.t[-2],
                                                              sol.y[:, -2]):
                         was_on = modes[i] == IN_CONTACT
                         self._switch(i, modes, slides)
                         self._log_switch(i, was_on, modes, slides)
+                if self.release:
+                    self._release(before, modes, slides)
             if not np.all(np.isfinite(self.y)):
                 ys[idx:] = np.nan
                 break
@@ -294,7 +308,8 @@ class ReferenceEngine(AdapterBase):
         peaks = np.array([i in self._touched for i in (0, 1)], dtype=np.int64)
         y = self.y.copy()
         status, t, ys, on_at, recs = integrate(
-            self.t, y, modes, peaks, t_samples, params, self._physics, self.contact_on, self.gated,
+            self.t, y, modes, peaks, t_samples, params, self._physics, self.contact_on,
+            2 if self.release else int(self.gated),
             self.setup.fixed_hip, max(self.rtol, 100 * EPS), self.atol, MAX_STEP)
         self.t, self.y = float(t), y
         self._modes = [int(m) for m in modes]

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from bipedbench.core.contact import IN_CONTACT
+from bipedbench.core.contact import DISARMED, IN_CONTACT
 from bipedbench.engines.reference import PEAK_POINTS, PEAK_WINDOW_S
 from bipedbench.engines.reference_dop853 import (
     D_END,
@@ -33,7 +33,7 @@ from bipedbench.engines.reference_dop853 import (
     initial_step,
 )
 from bipedbench.engines.reference_events import any_active, crossed, first_event, guard, switch
-from bipedbench.engines.reference_rhs import PNX, PNZ, finite, foot_force, rhs
+from bipedbench.engines.reference_rhs import PNX, PNZ, finite, foot, foot_force, rhs
 
 #: kinds of the switch records: a touchdown, a lift-off, the normal and the vertical force peaks
 ON, OFF, PEAK_N, PEAK_Z = 0.0, 1.0, 2.0, 3.0
@@ -190,23 +190,35 @@ def _segment(t0, t_end, modes, peaks, ts, idx, ys, on_at, p, ph, contact_on, fix
 
 # --- switches between segments ---------------------------------------------------------------
 @njit(cache=True)
-def _switches(p, ph, event, modes, peaks, gated, t_prev, y_prev, t, y, sl, recs, count):
-    """Move the feet whose guards fired to their next states and log the contact changes."""
+def _switches(p, ph, event, modes, peaks, rule, t_prev, y_prev, t, y, sl, recs, count):
+    """Move the feet whose guards fired to their next states and log the contact changes;
+    ``rule``: the touchdown rule, 0 anywhere, 1 ahead, 2 release (ContactLaw, released)."""
+    before0, before1 = modes[0], modes[1]
     for i in range(2):
         if i == event or crossed(p, ph, i, modes[i], t_prev, y_prev, t, y, sl):
             was_on = modes[i] == IN_CONTACT
-            switch(p, ph, i, modes, gated, t, y, sl)
+            switch(p, ph, i, modes, rule > 0, t, y, sl)
             now_on = modes[i] == IN_CONTACT
             if now_on != was_on:
                 fx, fz = foot_force(p, ph, i, t, y, sl) if now_on else (0.0, 0.0)
                 recs = _push(recs, count, t, i, ON if now_on else OFF, fx, fz, -1.0)
                 if now_on:
                     peaks[i] = 1
+    if rule == 2 and modes[0] == IN_CONTACT and modes[1] == IN_CONTACT:
+        along0, along1 = foot(p, ph, 0, t, y, sl)[2], foot(p, ph, 1, t, y, sl)[2]
+        behind = -1
+        if along0 >= along1 and before0 != IN_CONTACT:
+            behind = 1
+        elif along1 >= along0 and before1 != IN_CONTACT:
+            behind = 0
+        if behind >= 0:
+            modes[behind] = DISARMED
+            recs = _push(recs, count, t, behind, OFF, 0.0, 0.0, -1.0)
     return recs
 
 
 @njit(cache=True)
-def integrate(t, y, modes, peaks, ts, p, ph, contact_on, gated, fixed_hip, rtol, atol, max_step):
+def integrate(t, y, modes, peaks, ts, p, ph, contact_on, rule, fixed_hip, rtol, atol, max_step):
     """ReferenceEngine.integrate from (t s, y) on the program ``p``: (status, t, ys, on_at,
     records). ``y``, ``modes`` (per foot) and ``peaks`` (feet awaiting their touchdown peak
     search) are updated in place; records are (t s, foot, kind, F_x N, F_z N, peak index)."""
@@ -232,7 +244,7 @@ def integrate(t, y, modes, peaks, ts, p, ph, contact_on, gated, fixed_hip, rtol,
         t = t_stop
         _copy(vec[V_Y], y)
         if event >= 0:
-            recs = _switches(p, ph, event, modes, peaks, gated, t_prev, vec[V_YOLD], t, y, sl,
+            recs = _switches(p, ph, event, modes, peaks, rule, t_prev, vec[V_YOLD], t, y, sl,
                              recs, count)
         if not finite(y):
             for r in range(idx, n):

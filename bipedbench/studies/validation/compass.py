@@ -84,7 +84,7 @@ KIND_COST = {"doubling": 8.0, "native": 1.5}
 NATIVE_SETTINGS = {"clearance": (CLEARANCE, CLEAR_FROM, CLEAR_UNTIL),
                    "foot_radius": NATIVE_FOOT_RADIUS, "delta_scale": NATIVE_DELTA_SCALE}
 #: the step map's definition (section, event location), part of every cached piece's key
-MAP_VERSION = 2
+MAP_VERSION = 4
 CACHE_DIR = "compass"  #: under the --out folder: one JSON per piece, named by its key
 
 
@@ -216,7 +216,8 @@ def multiplier_gap(row: dict[str, Any], rigid: RigidCycle) -> float | None:
 
 def _judge(row: dict[str, Any], published: RigidCycle, rigid: RigidCycle) -> dict[str, Any]:
     """``row`` with its differences from the published cycle (period, θ: relative), from the
-    spec's rigid model (post-impact rates: relative; multipliers: absolute) and ``pass``."""
+    spec's rigid model (effective post-impact rates: relative; multipliers: absolute) and
+    ``pass``."""
     for key, ref in (("period", published.period), ("theta", published.theta)):
         v = row.get(key)
         row[f"{key}_rel"] = (v / ref - 1) if isinstance(v, float) and math.isfinite(v) else None

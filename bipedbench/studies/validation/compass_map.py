@@ -1,8 +1,10 @@
 """The compass gait in any registered engine: its step map and its periodic gait.
 
 The engines run the passive walker of :mod:`bipedbench.studies.validation.rigid_compass` through the
-driver, by default with the shared contact law (``contact.touchdown = "ahead"``, the scuffing
-treatment; implicit friction, whose explicit form chatters under the heel strike's ~40 BW), or
+driver, by default with the shared contact law (``contact.touchdown = "release"``: the scuffing
+swing foot ignored until it is ahead, and the trailing foot released at the heel strike, as the
+rigid model assumes; implicit friction, whose explicit form chatters under the heel strike's
+~40 BW), or
 (``contact = "native"``) with the engine's own contact, the swing foot cleared on its ankle
 slide and the events read from the recorded ground force
 (:mod:`bipedbench.studies.validation.compass_native`).
@@ -45,7 +47,7 @@ from bipedbench.studies.validation.compass_native import (
     ClearanceProgram,
     native_scenario,
 )
-from bipedbench.studies.validation.rigid_compass import RigidCycle
+from bipedbench.studies.validation.rigid_compass import RigidCompass, RigidCycle
 
 HORIZON = 0.78  #: s, simulated per step-map evaluation: the step period (0.74 s) and a margin
 MAX_HORIZON = 2.0  #: s, the longest simulated when looking for the next touchdown
@@ -54,6 +56,39 @@ TOUCH_DEPTH = 1e-10  #: m, the landing foot's penetration where a step of the ma
 #: value at touchdown
 IMPACT_END = 0.02
 SECTION = ("h", "phi_stance", "phi_landing", "xd", "zd", "phid_stance", "phid_landing")
+#: s after a touchdown by which the heel strike and the landing foot's rebound (a flight of up
+#: to ~26 ms) are over: the state there, carried back to the touchdown by the rigid model's swing
+#: flow, gives the impact's effective post-impact rates (what an instantaneous impact would give)
+EFFECTIVE_AFTER = 0.06
+#: the continuous reference's tolerances (rtol, atol) in the step map: at its defaults (1e-10,
+#: 1e-12) the map scatters by ~5e-9, which leaves a period-two cycle near the doubling at a
+#: residual of ~1.5e-8; at these ~1e-12, at no extra cost (measured)
+REFERENCE_TOLERANCES = (1e-12, 1e-14)
+
+
+def _engine_class(engine: str) -> Any:
+    """The adapter class the map runs: the registered one, the reference at
+    ``REFERENCE_TOLERANCES``."""
+    cls = get_engine(engine)
+    if Capability.CONTINUOUS not in cls.capabilities:
+        return cls
+
+    class Tight(cls):  # type: ignore[misc, valid-type]
+        def __init__(self, setup: Any) -> None:
+            super().__init__(setup, *REFERENCE_TOLERANCES)
+
+    Tight.__name__ = cls.__name__
+    return Tight
+
+
+def effective_post_rates(model: RigidCompass, t: float, q: np.ndarray, qd: np.ndarray,
+                         landing: int) -> tuple[float, float]:
+    """(φ̇ trailing, φ̇ landing) rad/s just after a heel strike of leg ``landing`` whose state
+    ``t`` s later is (q, qd): that state carried back by ``model``'s swing flow (the landing leg
+    in stance), the post-impact state an instantaneous impact would have given."""
+    y = (q[PHI0 + landing], q[PHI0 + 1 - landing], qd[PHI0 + landing], qd[PHI0 + 1 - landing])
+    y0 = model.swing_back(np.array(y, float), t)
+    return float(y0[3]), float(y0[2])
 
 
 def _swap(s: np.ndarray) -> np.ndarray:
@@ -71,7 +106,8 @@ class StepOutcome:
     theta: float = math.nan  #: rad, half inter-leg angle at the next touchdown
     advance: float = math.nan  #: m, hip displacement along the ground
     impact_duration: float = math.nan  #: s, touchdown until the landing foot has stopped
-    post_rates: tuple[float, float] = (math.nan, math.nan)  #: rad/s (trailing, landing) then
+    #: rad/s (trailing, landing): the effective post-impact rates (:func:`effective_post_rates`)
+    post_rates: tuple[float, float] = (math.nan, math.nan)
     wall_s: float = 0.0
     liftoff: float = math.nan  #: s, touchdown to the trailing foot's lift-off
     bounces: int = 0  #: re-touchdowns of the landing foot during the step
@@ -107,6 +143,8 @@ class EngineCompassMap:
         self.continuous = Capability.CONTINUOUS in cls.capabilities  #: exact samples, no steps
         #: dt, when the engine's law sees the feet after a step's start (bipedbench.scenarios.driver)
         self.lag = float(getattr(cls, "foot_state_lag", 0.0))
+        self.rigid = RigidCompass.from_spec(spec, ground.slope)  #: for the effective post-impact rates
+        self._cls = _engine_class(engine)
 
     def state(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Full (q, qd) for section state s, the stance foot near along = 0, the walker
@@ -159,7 +197,7 @@ class EngineCompassMap:
         from bipedbench.scenarios.driver import run
 
         program = ClearanceProgram() if self.native else None
-        return run(self.engine, self.scenario, self.contact, initial=(q, qd), duration=duration,
+        return run(self._cls, self.scenario, self.contact, initial=(q, qd), duration=duration,
                    stop_on_fall=False, record_dt=self.scenario.dt, program=program)
 
     def _crossing(self, rec: Any, n: int, g: Any, before: bool = False
@@ -219,14 +257,18 @@ class EngineCompassMap:
             return self._crossing(rec, n, lambda q, qd: self._delta(q, 0), before=True)
         return self._crossing(rec, n, self._gap, before=True)
 
-    def _impact_end(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray
-                    ) -> tuple[float, tuple[float, float]]:
-        """(s, (φ̇ trailing, φ̇ landing) rad/s) when the landing foot's normal velocity has
-        decayed to ``IMPACT_END`` of its value at touchdown (samples from the touchdown on)."""
+    def _impact_end(self, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> float:
+        """s, when the landing foot's normal velocity has decayed to ``IMPACT_END`` of its value
+        at touchdown (samples from the touchdown on)."""
         vn = self._foot_vn(q, qd, 1)
         done = np.nonzero(vn[1:] >= -IMPACT_END * abs(vn[0]))[0]
-        i = int(done[0]) + 1 if len(done) else len(t) - 1
-        return float(t[i]), (float(qd[i, PHI0]), float(qd[i, PHI1]))
+        return float(t[int(done[0]) + 1 if len(done) else len(t) - 1])
+
+    def _post_rates(self, rec: Any) -> tuple[float, float]:
+        """The heel strike's effective post-impact rates (:func:`effective_post_rates`) from the
+        sample ``EFFECTIVE_AFTER`` s after the touchdown (the recording's start)."""
+        j = min(int(np.searchsorted(rec.t, rec.t[0] + EFFECTIVE_AFTER)), len(rec.t) - 1)
+        return effective_post_rates(self.rigid, float(rec.t[j] - rec.t[0]), rec.q[j], rec.qd[j], 1)
 
     def step(self, s: np.ndarray, horizon: float | None = None) -> StepOutcome:
         """One step from section state s, simulating ``horizon`` s (default: the map's), twice
@@ -250,7 +292,7 @@ class EngineCompassMap:
                 return self.step(s, min(2 * horizon, MAX_HORIZON))
             return StepOutcome(nan, False, "no next touchdown within the horizon", wall_s=wall)
         t_td, q1, qd1 = td
-        t_imp, post = self._impact_end(rec.t, rec.q, rec.qd)
+        t_imp, post = self._impact_end(rec.t, rec.q, rec.qd), self._post_rates(rec)
         fn1 = rec.grf[:, 1] @ self.n
         bounces = int(np.count_nonzero((fn1[1:] > 0) & (fn1[:-1] <= 0)))
         s1 = _swap(self.section(q1, qd1))

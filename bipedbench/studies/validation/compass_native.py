@@ -2,13 +2,13 @@
 
 Scuffing. The published model ignores the swing foot passing through the ground near
 mid-swing (on the 3° cycle 3.7 mm deep, 0.21–0.31 s after the touchdown: MuJoCo, shared law);
-the shared law ignores it by its touchdown rule (``contact.touchdown = "ahead"``), which no
-native contact has. Natively the swing foot clears the ground instead: :class:`ClearanceProgram`
-retracts it on its ankle slide (the prescribed slide carries only the 1 g foot) by
-``CLEARANCE`` m along the leg between ``CLEAR_FROM`` and ``CLEAR_UNTIL`` s after each touchdown
-(a C² bump, zero at both ends), so the leg is its full length at lift-off and at the next
-touchdown. Measured on MuJoCo's native cycle: 10, 20 or 40 mm move its period by < 1e-5
-relative and θ at impact by < 2e-6 rad.
+the shared law ignores it by its touchdown rule (``contact.touchdown`` ``"ahead"`` or
+``"release"``), which no native contact has. Natively the swing foot clears the ground
+instead: :class:`ClearanceProgram` retracts it on its ankle slide (the prescribed slide
+carries only the 1 g foot) by ``CLEARANCE`` m along the leg between ``CLEAR_FROM`` and
+``CLEAR_UNTIL`` s after each touchdown (a C² bump, zero at both ends), so the leg is its full
+length at lift-off and at the next touchdown. Measured on MuJoCo's native cycle: 10, 20 or
+40 mm move its period by < 1e-5 relative and θ at impact by < 2e-6 rad.
 
 Feet. The native contact's collision sphere has the scenario's ``body.foot_radius``, centred
 on the foot point (its penetration is the foot point's δ); a sphere fixed to the leg rolls,

@@ -3,9 +3,10 @@
 Every heel strike of a steady step (:mod:`bipedbench.reports.steps`) is measured as
 :class:`bipedbench.studies.validation.compass_map.EngineCompassMap` measures it on its section: the impact
 ends when the landing foot's ground-normal velocity has decayed to ``IMPACT_END`` of its value
-at touchdown, and the leg rates there are the post-impact rates (trailing leg, landing leg),
-linear between the recording's samples. The fields are medians over the steady steps with
-their interquartile range (``_spread``), like the headline metrics.
+at touchdown (linear between the recording's samples), and the post-impact rates (trailing
+leg, landing leg) are the effective ones: the state ``EFFECTIVE_AFTER`` s after the touchdown
+carried back to it by the rigid model's swing flow. The fields are medians over the steady
+steps with their interquartile range (``_spread``), like the headline metrics.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import numpy as np
 from bipedbench.core.state import ANKLE0, KNEE0, PHI0, X, Z
 from bipedbench.reports.metrics import analyze
 from bipedbench.scenarios.recording import Recording
-from bipedbench.studies.validation.compass_map import IMPACT_END
+from bipedbench.studies.validation.compass_map import EFFECTIVE_AFTER, IMPACT_END, effective_post_rates
+from bipedbench.studies.validation.rigid_compass import RigidCompass
 
 #: field -> index in the per-impact tuple of :func:`impact_measures`
 FIELDS = {"post_impact_phid_trailing_rad_s": 0, "post_impact_phid_landing_rad_s": 1,
@@ -37,13 +39,14 @@ def foot_normal_velocity(rec: Recording, leg: int) -> np.ndarray:
     return vx * nx + vz * nz
 
 
-def impact_measures(rec: Recording, t_td: float, leg: int, vn: np.ndarray
+def impact_measures(rec: Recording, t_td: float, leg: int, vn: np.ndarray, model: RigidCompass
                     ) -> tuple[float, float, float] | None:
     """(φ̇ trailing rad/s, φ̇ landing rad/s, impact duration s) of the heel strike of ``leg``
-    touching down at ``t_td`` s; ``vn`` its :func:`foot_normal_velocity`. None when the
-    impact does not end inside the recording."""
+    touching down at ``t_td`` s; ``vn`` its :func:`foot_normal_velocity`, ``model`` the rigid
+    model of the run's spec. None when the impact does not end inside the recording."""
     i0 = int(np.searchsorted(rec.t, t_td, side="right"))
-    if i0 < 1 or i0 >= len(rec.t):
+    j = int(np.searchsorted(rec.t, t_td + EFFECTIVE_AFTER))
+    if i0 < 1 or j >= len(rec.t):
         return None
     floor = -IMPACT_END * abs(vn[i0 - 1])
     done = np.nonzero(vn[i0:] >= floor)[0]
@@ -53,8 +56,8 @@ def impact_measures(rec: Recording, t_td: float, leg: int, vn: np.ndarray
     w = (floor - vn[i - 1]) / (vn[i] - vn[i - 1]) if i > i0 and vn[i] != vn[i - 1] else 1.0
     w = min(max(w, 0.0), 1.0)
     t_end = rec.t[i - 1] + w * (rec.t[i] - rec.t[i - 1])
-    rate = (1 - w) * rec.qd[i - 1, [PHI0, PHI0 + 1]] + w * rec.qd[i, [PHI0, PHI0 + 1]]
-    return float(rate[1 - leg]), float(rate[leg]), float(max(t_end - t_td, 0.0))
+    trailing, landing = effective_post_rates(model, float(rec.t[j] - t_td), rec.q[j], rec.qd[j], leg)
+    return trailing, landing, float(max(t_end - t_td, 0.0))
 
 
 def run_fields(rec: Recording) -> dict[str, Any]:
@@ -63,7 +66,8 @@ def run_fields(rec: Recording) -> dict[str, Any]:
     table = analyze(rec)[1]
     steady = table[table["phase"] == "steady"]
     vn = [foot_normal_velocity(rec, leg) for leg in (0, 1)]
-    found = [impact_measures(rec, float(t), int(f), vn[int(f)])
+    model = RigidCompass.from_spec(rec.scenario.body, rec.scenario.ground.slope)
+    found = [impact_measures(rec, float(t), int(f), vn[int(f)], model)
              for t, f in zip(steady["t_touchdown_s"], steady["foot"], strict=True)]
     values = np.array([m for m in found if m is not None], float).reshape(-1, len(FIELDS))
     out: dict[str, Any] = {}

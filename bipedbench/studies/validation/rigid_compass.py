@@ -231,6 +231,12 @@ class RigidCompass:
             h += m * (rr[0] * v[1] - rr[1] * v[0]) + inertia * omega
         return h
 
+    def swing_back(self, y: np.ndarray, t: float) -> np.ndarray:
+        """The swing-phase state (φs, φw, φ̇s, φ̇w) ``t`` s before ``y``: the flow run backward."""
+        sol = solve_ivp(self.rhs, (t, 0.0), np.asarray(y, float), method="DOP853", rtol=1e-12,
+                        atol=1e-12)
+        return sol.y[:, -1]
+
     # --- the step map on the post-impact section ---------------------------------------------
     def swing(self, y0: np.ndarray, t_max: float = 5.0, min_theta: float = 0.02):
         """Integrate one swing phase from y0 to the heel strike (swing foot ahead by 2·min_theta).
