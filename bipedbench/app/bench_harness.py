@@ -45,9 +45,9 @@ import numpy as np
 
 from bipedbench.core.contact import ContactLaw
 from bipedbench.core.errors import Unsupported
-from bipedbench.engines.base import BareLoop, Capability, FlatFeet, SimSetup, mode_capability
+from bipedbench.engines.base import BareLoop, Capability, FlatFeet, FlatStep, SimSetup, mode_capability
 from bipedbench.engines.registry import describe, entries, get_engine
-from bipedbench.scenarios.driver import RECORD_DT, FlatStep, simulate
+from bipedbench.scenarios.driver import RECORD_DT, simulate
 from bipedbench.scenarios.gait import JointProgram, initial_state
 from bipedbench.scenarios.scenario import load_scenario
 

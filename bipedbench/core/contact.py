@@ -134,10 +134,9 @@ def released(modes: list[int], along0: float, along1: float,
     in ``before``), or, with no ``before`` (a start), whenever both are in contact."""
     out = list(modes)
     if out[0] == out[1] == IN_CONTACT:
-        for lead, behind in ((0, 1), (1, 0)):
-            ahead = (along0 >= along1) if lead == 0 else (along1 >= along0)
+        for lead, ahead in ((0, along0 >= along1), (1, along1 >= along0)):
             if ahead and (before is None or before[lead] != IN_CONTACT):
-                out[behind] = DISARMED
+                out[1 - lead] = DISARMED
                 break
     return out
 

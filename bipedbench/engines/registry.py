@@ -126,8 +126,10 @@ def probe(target: str) -> tuple[str | None, bool]:
 def probe_all(targets: Iterable[str]) -> None:
     """Probe every target not probed yet in this process, all at once (one subprocess each)."""
     todo = [t for t in dict.fromkeys(targets) if t not in _PROBED]
+    if not todo:
+        return
     timeout = _probe_timeout()
-    with ThreadPoolExecutor(max(1, len(todo))) as pool:
+    with ThreadPoolExecutor(len(todo)) as pool:
         for target, result in zip(todo, pool.map(lambda t: _probe_unless_remembered(t, timeout),
                                                   todo), strict=True):
             _PROBED[target] = result
