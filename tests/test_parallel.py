@@ -139,3 +139,20 @@ def test_compare_queues_the_costliest_trials_first(tmp_path, monkeypatch):
     trials = [t[1] for t in queued if t[0] == "trial"]
     assert trials == ["pybullet", "mujoco"]  # PyBullet's step costs 3.5 MuJoCo steps
     assert [t[0] for t in queued] == ["trial"] * 2 + ["determinism"] * 2
+
+
+def test_compare_starts_with_one_trial_of_the_compiled_reference(tmp_path, monkeypatch):
+    """The reference's first trial leads (one worker compiles its kernel while the other starts
+    the costliest trial); its other trials keep their place by cost."""
+    queued = []
+
+    def record(fn, tasks, *args):
+        queued.extend(tasks)
+        return iter(())
+
+    monkeypatch.setattr(compare_module, "run_tasks", record)
+    compare(engines="mujoco,pybullet,reference", scenarios="level,slope", contacts="shared",
+            out=tmp_path)
+    trials = [(t[1], t[2].name) for t in queued if t[0] == "trial"]
+    assert trials[0][0] == "reference" and trials[1][0] == "pybullet"
+    assert [e for e, _ in trials[1:]] == ["pybullet", "pybullet", "mujoco", "mujoco", "reference"]

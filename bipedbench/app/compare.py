@@ -265,6 +265,27 @@ def _step_cost(engine: str) -> float:
         return 1.0
 
 
+def _compiling_first(engines: list[str], order: list[int]) -> list[int]:
+    """``order`` with the first trial of each engine that compiles its solver on first use
+    moved to the front: one worker compiles (and caches) it while the others start the
+    costliest trials, and that engine's later trials load the cache instead of compiling it
+    side by side."""
+    first: dict[str, int] = {}
+    for pos, engine in enumerate(engines):
+        if engine not in first and _compiles(engine):
+            first[engine] = pos
+    lead = [order[pos] for pos in first.values()]
+    return lead + [i for i in order if i not in lead]
+
+
+def _compiles(engine: str) -> bool:
+    """Whether the engine's solver is compiled on its first use (the reference's numba kernel)."""
+    try:
+        return bool(getattr(get_engine(engine), "compiled", False))
+    except EngineUnavailable:
+        return False
+
+
 def _outcomes(tasks: list[tuple], force: bool, workers: int, timeout: float | None,
               executor: str, scheduler: str | None) -> Iterator[tuple[int, str, Any]]:
     """Every task's (index, status, value): the cached ones read here (no worker to start for
@@ -319,6 +340,7 @@ def compare(
     # workers' tail
     order = sorted(range(len(jobs)), key=lambda i: -_step_cost(jobs[i][0]) / resolved[i].dt
                    * resolved[i].duration)
+    order = _compiling_first([jobs[i][0] for i in order], order)
     jobs, resolved = [jobs[i] for i in order], [resolved[i] for i in order]
     tasks = [("trial", e, scen, c, str(out)) for (e, _, c), scen in zip(jobs, resolved, strict=True)]
     tasks += [("determinism", e, c, str(out)) for e, c in det_jobs]
