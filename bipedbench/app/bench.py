@@ -39,11 +39,11 @@ WHY_ABOVE_AIM: dict[tuple[str, str], str] = {
                         "samples ~0.45: get_state's copies and joint_forces' four body wrenches; "
                         "driver ~0.75: the per-step GRF sums, extremes and threshold tests (the "
                         "rigid contact chatters: a crossing every ~6 steps)",
-    ("pymunk", "native"): "adapter step ~1.5: after every cpSpaceStep the adapter reads the cached "
-                          "arbiters' impulses (the GRF, ~0.9) and copies the body rows (~0.4: "
-                          "get_state's velocity is the mean of the stored velocities before and "
-                          "after the step), which the bare loop skips; samples ~0.6: get_state "
-                          "and joint_forces rebuild the state in Python; driver ~0.7",
+    ("pymunk", "native"): "adapter step ~1.0: after every cpSpaceStep the adapter copies the body "
+                          "rows (~0.45: get_state's velocity is the mean of the stored velocities "
+                          "before and after the step), walks the cached arbiters (~0.3) and reads "
+                          "their impulses (the GRF, ~0.1), which the bare loop skips; samples "
+                          "~0.6: get_state and joint_forces rebuild the state in Python; driver ~0.7",
     ("pymunk", "shared"): "the bare step is only ~5 (pymunk's own ~2.5), so the per-sample "
                           "state rebuild (~0.55) and the driver's per-step Python (~0.5) weigh "
                           "~20 %",

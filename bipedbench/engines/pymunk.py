@@ -36,6 +36,15 @@ from bipedbench.engines.pymunk_model import (
 _ROWS = struct.Struct(f"{NF}d")
 #: from the raw rows: (x, y, vx, vy) of foot 0, then of foot 1
 _FEET = struct.Struct(f"{(STRIDE * FOOT[0] + 1) * 8}x4d{(STRIDE * (FOOT[1] - FOOT[0]) - 4) * 8}x4d")
+#: from the raw rows: the torso's (x, y, vx, vy); its (vx, vy)
+_TORSO, _TORSO_V = struct.Struct("8x4d"), struct.Struct("24x2d")
+#: byte offset of each leg's rows (thigh, shank, foot: consecutive) in the raw rows
+_LEG_AT = tuple(8 * STRIDE * THIGH[i] for i in (0, 1))
+#: from a leg's rows: the thigh's angle and w, the shank's and the foot's (x, y, vx, vy); the
+#: thigh's w, the shank's and the foot's (vx, vy)
+_LEG, _LEG_V = struct.Struct("d32xd8x4d16x4d"), struct.Struct("40xd24x2d32x2d")
+#: from a leg's rows: the thigh's angle, the shank's and the foot's (vx, vy); those velocities
+_LEG_JF, _LEG_JF_V = struct.Struct("d64x2d32x2d"), struct.Struct("72x2d32x2d")
 
 
 class PymunkEngine(AdapterBase):
@@ -97,7 +106,7 @@ class PymunkEngine(AdapterBase):
         self._foot_ids = model.foot_ids
         self._fill, self._rows_raw = self._rows.filler(self._sp)
         if self._contacts is not None:
-            self._arbiters = self._contacts.reader(self._sp, self._foot_ids, self.dt)
+            self._arbiters = (*self._contacts.reader(self._sp), *self._foot_ids, 1.0 / self.dt)
         #: what :meth:`step_flat` needs, bound once
         self._hot = (self.dt, self.legs.knee_base, self.legs.ankle_base, *self._slide_ptrs,
                      lib.cpPivotJointSetAnchorA, lib.cpBodySetForce, *self._foot_ptrs,
@@ -110,8 +119,8 @@ class PymunkEngine(AdapterBase):
     def _snapshot(self) -> bytes:
         """:meth:`_read`'s rows as raw doubles (:data:`_ROWS` decodes them): a copy of the batch
         buffer, which the per-step loop keeps instead of 42 float objects."""
-        fa, each, sp, fn, data = self._fill
-        fa.num = 0
+        num, each, sp, fn, data = self._fill
+        num[0] = 0
         each(sp, fn, data)
         return self._rows_raw[:]
 
@@ -169,23 +178,22 @@ class PymunkEngine(AdapterBase):
         Velocities are the mean of the stored (mid-step) velocities before and after the
         last step; right after :meth:`set_state` both are the given ones.
         """
-        p, o = _ROWS.unpack(self._new), _ROWS.unpack(self._old)
-        x, z = p[1], p[2]
-        vx, vz = 0.5 * (p[3] + o[3]), 0.5 * (p[4] + o[4])
+        new, old = self._new, self._old
+        x, z, vnx, vnz = _TORSO.unpack_from(new)
+        vox, voz = _TORSO_V.unpack_from(old)
+        vx, vz = 0.5 * (vnx + vox), 0.5 * (vnz + voz)
         q = [x, z, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         qd = [vx, vz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
         c_shank, s0 = self.legs.c_shank, self.legs.s0
-        for i in (0, 1):
-            th, sh, ft = STRIDE * THIGH[i], STRIDE * SHANK[i], STRIDE * FOOT[i]
-            phi = p[th]
+        for i, at in enumerate(_LEG_AT):
+            phi, w, shx, shy, shvx, shvy, ftx, fty, ftvx, ftvy = _LEG.unpack_from(new, at)
+            wo, shvxo, shvyo, ftvxo, ftvyo = _LEG_V.unpack_from(old, at)
             ex, ez = math.sin(phi), -math.cos(phi)
-            kn = (p[sh + 1] - x) * ex + (p[sh + 2] - z) * ez - c_shank
-            s = (p[ft + 1] - x) * ex + (p[ft + 2] - z) * ez
-            kd = ((0.5 * (p[sh + 3] + o[sh + 3]) - vx) * ex
-                  + (0.5 * (p[sh + 4] + o[sh + 4]) - vz) * ez)
-            sd = ((0.5 * (p[ft + 3] + o[ft + 3]) - vx) * ex
-                  + (0.5 * (p[ft + 4] + o[ft + 4]) - vz) * ez)
-            q[2 + i], qd[2 + i] = phi, 0.5 * (p[th + 5] + o[th + 5])
+            kn = (shx - x) * ex + (shy - z) * ez - c_shank
+            s = (ftx - x) * ex + (fty - z) * ez
+            kd = (0.5 * (shvx + shvxo) - vx) * ex + (0.5 * (shvy + shvyo) - vz) * ez
+            sd = (0.5 * (ftvx + ftvxo) - vx) * ex + (0.5 * (ftvy + ftvyo) - vz) * ez
+            q[2 + i], qd[2 + i] = phi, 0.5 * (w + wo)
             q[4 + i], qd[4 + i] = kn, kd
             q[6 + i], qd[6 + i] = s - s0 - kn, sd - kd
         return np.array(q), np.array(qd)
@@ -255,11 +263,12 @@ class PymunkEngine(AdapterBase):
     def step_flat(self, tp: list[float], tv: list[float],
                   forces: tuple[float, float, float, float] | None) -> None:
         """:meth:`step` on plain floats (the driver's fast path): the slide targets ``tp`` m and
-        ``tv`` m/s; in shared mode the foot forces (F0x, F0z, F1x, F1z) N, else None."""
+        ``tv`` m/s; in shared mode the foot forces (F0x, F0z, F1x, F1z) N, else None. With native
+        contact it also reads the step's ground forces (:meth:`foot_grf`)."""
         if self._fresh:
             self._half_step(tp, forces)
         (dt, kb, ab, k0, k1, a0, a1, set_anchor, set_force, f0p, f1p, space_step,
-         fa, each, sp, fn, data, raw) = self._hot
+         num, each, sp, fn, data, raw) = self._hot
         # the solve now fixes where the NEXT step ends: aim at the program at t + 2 dt
         # (what _aim does, inlined: this is the hot path)
         set_anchor(k0, (0.0, -(kb + (tp[0] + dt * tv[0]))))
@@ -272,12 +281,39 @@ class PymunkEngine(AdapterBase):
             set_force(f1p, (f1x, f1z))
         space_step(sp, dt)
         self._old = self._new
-        fa.num = 0  # _snapshot, inlined
+        num[0] = 0  # _snapshot, inlined
         each(sp, fn, data)
         self._new = raw[:]
         self._jf = None
-        if self.native:
-            self._read_contacts()
+        if not self.native:
+            return
+        # each foot's ground force: its arbiters' total impulse / dt (ContactImpulses.reader),
+        # the arrays read element by element (a step has 0 to 2 arbiters; unpacking costs more)
+        fnum, inum, each, sp, fn, data, imp, ids, cap, f0, f1, inv = self._arbiters
+        fnum[0] = inum[0] = 0
+        each(sp, fn, data)
+        g0x = g0z = g1x = g1z = 0.0
+        n = inum[0]
+        if n >= cap:  # the arrays grew (moved): view them anew
+            self._arbiters = (*self._contacts.reader(sp), f0, f1, inv)  # type: ignore[union-attr]
+            imp, ids = self._arbiters[6:8]
+        for k in range(0, n, 2):
+            a = ids[k]  # total_impulse is the impulse on body a (a foot: circles sort first)
+            if a == f0:
+                g0x += inv * imp[k]
+                g0z += inv * imp[k + 1]
+            elif a == f1:
+                g1x += inv * imp[k]
+                g1z += inv * imp[k + 1]
+            else:
+                b = ids[k + 1]
+                if b == f0:
+                    g0x += -inv * imp[k]
+                    g0z += -inv * imp[k + 1]
+                elif b == f1:
+                    g1x += -inv * imp[k]
+                    g1z += -inv * imp[k + 1]
+        self._grf = (g0x, g0z, g1x, g1z)
 
     def bare_loop(self, n_steps: int, targets_pos: np.ndarray, targets_vel: np.ndarray) -> None:
         """The tightest raw-chipmunk loop of the same work as ``step`` (the speed benchmark's floor).
@@ -333,7 +369,7 @@ class PymunkEngine(AdapterBase):
             force, update, state = law.force, law.update_state, self.get_state
             f0p, f1p = self._foot_ptrs
             set_force, feet, raw = lib.cpBodySetForce, _FEET.unpack_from, self._rows_raw
-            fa, each, sp, fn, data = self._fill
+            num, each, sp, fn, data = self._fill
             for n in range(first, last):
                 t0, t1, t2, t3 = tps[n]
                 d0, d1, d2, d3 = tvs[n]
@@ -341,7 +377,7 @@ class PymunkEngine(AdapterBase):
                 set_anchor(k1, (0.0, -(kb + (t1 + dt * d1))))
                 set_anchor(a0, (0.0, -(ab + (t2 + dt * d2))))
                 set_anchor(a1, (0.0, -(ab + (t3 + dt * d3))))
-                fa.num = 0
+                num[0] = 0
                 each(sp, fn, data)
                 if n % every == 0:  # the sample's positions (get_state's q reads only _new)
                     self._new = raw[:]
@@ -354,35 +390,6 @@ class PymunkEngine(AdapterBase):
                 space_step(space, dt)
         self._new = self._snapshot()
         harness_step(last)
-
-    def _read_contacts(self) -> None:
-        """Each foot's ground force over the last step: its arbiters' total impulse / dt
-        (:meth:`.ContactImpulses.reader`), the arrays read element by element (a step has 0 to
-        2 arbiters; unpacking them costs more)."""
-        fa, ia, each, sp, fn, data, f0, f1, inv = self._arbiters
-        fa.num = 0
-        ia.num = 0
-        each(sp, fn, data)
-        g0x = g0z = g1x = g1z = 0.0
-        n = ia.num
-        if n:
-            ids, imp = ia.arr, fa.arr
-            for k in range(0, n - 1, 2):
-                a, b = ids[k], ids[k + 1]
-                # total_impulse is the impulse on body a (a foot: circles sort first)
-                if a == f0 or a == f1:
-                    sign = inv
-                elif b == f0 or b == f1:
-                    a, sign = b, -inv
-                else:
-                    continue
-                if a == f0:
-                    g0x += sign * imp[k]
-                    g0z += sign * imp[k + 1]
-                else:
-                    g1x += sign * imp[k]
-                    g1z += sign * imp[k + 1]
-        self._grf = (g0x, g0z, g1x, g1z)
 
     def foot_grf(self) -> np.ndarray:
         """Ground force on each foot over the last step (shared: the forces given)."""
@@ -401,23 +408,23 @@ class PymunkEngine(AdapterBase):
         if self._jf is not None:
             return np.array(self._jf)
         inv, g = 1.0 / self.dt, self.g
-        p, o = _ROWS.unpack(self._new), _ROWS.unpack(self._old)
+        new, old = self._new, self._old
         ext = self._ext if self.shared else self._grf if self.native else None
         out = [0.0, 0.0, 0.0, 0.0]
         mf, ms = self.legs.m_foot, self.legs.m_shank
-        for i in (0, 1):
-            phi = p[STRIDE * THIGH[i]]
+        for i, at in enumerate(_LEG_AT):
+            phi, svx, svy, fvx, fvy = _LEG_JF.unpack_from(new, at)
+            svxo, svyo, fvxo, fvyo = _LEG_JF_V.unpack_from(old, at)
             ex, ez = math.sin(phi), -math.cos(phi)
-            ft, sh = STRIDE * FOOT[i], STRIDE * SHANK[i]
             # the ankle's force on the foot
-            fx = mf * (p[ft + 3] - o[ft + 3]) * inv
-            fz = mf * ((p[ft + 4] - o[ft + 4]) * inv + g)
+            fx = mf * (fvx - fvxo) * inv
+            fz = mf * ((fvy - fvyo) * inv + g)
             if ext is not None:
                 fx -= ext[2 * i]
                 fz -= ext[2 * i + 1]
             # the knee's force on the shank (the ankle pulls the shank by -f)
-            kx = ms * (p[sh + 3] - o[sh + 3]) * inv + fx
-            kz = ms * ((p[sh + 4] - o[sh + 4]) * inv + g) + fz
+            kx = ms * (svx - svxo) * inv + fx
+            kz = ms * ((svy - svyo) * inv + g) + fz
             out[2 + i] = fx * ex + fz * ez
             out[i] = kx * ex + kz * ez
         self._jf = out

@@ -238,12 +238,27 @@ class _Batched:
         self._data.intArray = self._int
         self._fn = ffi.addressof(lib, iterator)
 
+    def counts(self) -> tuple[memoryview, memoryview]:
+        """The float and the int array's (num, max), as memoryviews: cheaper to set than cdata."""
+        return (memoryview(ffi.buffer(self._float, 8)).cast("i"),
+                memoryview(ffi.buffer(self._int, 8)).cast("i"))
+
+    def elements(self) -> tuple[memoryview, memoryview, int]:
+        """The float and the int array's elements, as memoryviews (cheaper to index than cdata),
+        and the smaller max. A walk that ends with num below that has not moved the elements
+        (pmFloatArrayPush and pmIntArrayPush grow an array by a push at num = max − 1); one that
+        does needs them viewed anew."""
+        fa, ia = self._float, self._int
+        return (memoryview(ffi.buffer(fa.arr, 8 * fa.max)).cast("d"),
+                memoryview(ffi.buffer(ia.arr, 8 * ia.max)).cast("Q"), min(fa.max, ia.max))
+
 
 class BodyRows(_Batched):
     """All bodies' (angle, x, y, vx, vy, w) by pymunk.batch's body iterator."""
 
     def __init__(self) -> None:
-        super().__init__(_BODY_FIELDS, NF, 0, "pmSpaceBodyGetIteratorFuncBatched")
+        # room for every body the walk meets (the space's static body too) without growing
+        super().__init__(_BODY_FIELDS, 2 * NF, 0, "pmSpaceBodyGetIteratorFuncBatched")
 
     def read(self, sp) -> list[float]:
         """The rows of the chipmunk space ``sp``, flattened: 7 rows of :data:`STRIDE`."""
@@ -253,23 +268,33 @@ class BodyRows(_Batched):
         return ffi.unpack(fa.arr, NF)
 
     def filler(self, sp) -> tuple:
-        """What the adapter's per-step snapshot binds once: (float array, the body walk, ``sp``,
-        the iterator, its record) and the float array's NF doubles as a buffer (never
-        reallocated): walking refills it, copying the buffer snapshots the rows."""
-        return (self._float, lib.cpSpaceEachBody, sp, self._fn, self._data), \
+        """What the adapter's per-step snapshot binds once: (the float array's (num, max), the
+        body walk, ``sp``, the iterator, its record) and the array's first NF doubles as a buffer
+        (never reallocated: it has room for twice the rows): walking refills it, copying the
+        buffer snapshots the rows."""
+        return (self.counts()[0], lib.cpSpaceEachBody, sp, self._fn, self._data), \
             ffi.buffer(self._float.arr, 8 * NF)
+
+
+#: arbiter records the contact reader has room for before its arrays grow (a foot has one
+#: arbiter per ground shape it touched within pymunk's collision persistence)
+_ARBITERS = 32
 
 
 class ContactImpulses(_Batched):
     """Each foot's ground force over the last step by pymunk.batch's arbiter iterator."""
 
     def __init__(self) -> None:
-        super().__init__(_ARB_FIELDS, 8, 8, "pmSpaceArbiterIteratorFuncBatched")
+        super().__init__(_ARB_FIELDS, 2 * _ARBITERS, 2 * _ARBITERS,
+                         "pmSpaceArbiterIteratorFuncBatched")
 
-    def reader(self, sp, foot_ids: tuple[int, int], dt: float) -> tuple:
-        """What the adapter's per-step contact read binds once: (float array, int array, the
-        arbiter walk, ``sp``, the iterator, its record, foot 0's id, foot 1's id, 1/dt). The
-        float array holds each arbiter's total impulse (on its body a: a foot, circles sort
-        first), the int array the two bodies' ids."""
-        return (self._float, self._int, lib.cpSpaceEachCachedArbiter, sp, self._fn, self._data,
-                *foot_ids, 1.0 / dt)
+    def reader(self, sp) -> tuple:
+        """What the adapter's per-step contact read binds once: the float array's and the int
+        array's (num, max), the arbiter walk, ``sp``, the iterator, its record, the float
+        array's elements (each arbiter's total impulse on its body a: a foot, circles sort
+        first), the int array's (the two bodies' ids) and the num below which these two are
+        valid (:meth:`_Batched.elements`; at or above it, call :meth:`reader` again)."""
+        fnum, inum = self.counts()
+        imp, ids, cap = self.elements()
+        return (fnum, inum, lib.cpSpaceEachCachedArbiter, sp, self._fn, self._data, imp, ids,
+                cap)
