@@ -20,26 +20,17 @@ from bipedbench.scenarios.control import (
 )
 from bipedbench.scenarios.driver import run
 from bipedbench.scenarios.gait import JointProgram
-from bipedbench.scenarios.gait_file import engine_gaits_dir, gaits_dir
+from bipedbench.scenarios.gait_file import DESIGN_GAPS, design_gaps, engine_gaits_dir, gaits_dir
 from bipedbench.scenarios.scenario import load_scenario, resolve_scenario
 
 ENGINES = ("reference", "mujoco", "pybullet", "dart", "pymunk", "drake", "box2d")
 COMBINATIONS = [(s, e, c) for s in ("level", "slope") for e in ENGINES
                 for c in ("shared", "native") if not (e == "reference" and c == "native")]
 COMBINATIONS += [("level-hc-feedback", e, "shared") for e in ENGINES]
-#: the default comparison's combinations without a design that holds, and the measurement why
-#: (docs/control.md): no fixed point to design about, or a step map too rough to linearize
-NO_DESIGN = {
-    ("level", "dart", "native"): "rigid contact: stored orbit residual 4.2e-2, shooting stalls at 2.1e-2",
-    ("level", "pymunk", "native"): "rigid contact: stored orbit residual 3.4e-2, 3.2e-2 from the shared",
-    ("slope", "mujoco", "native"): "rough map: open-loop |λ| 8 / 10 / 85 at difference steps 1, 0.1, 0.01×",
-    ("slope", "pybullet", "native"): "stored orbit residual 1.3e-1",
-    ("slope", "dart", "native"): "no native slope orbit: from the shared one, residual 2.3e-2",
-    ("slope", "pymunk", "native"): "rigid contact's noise: the settled walk strays beyond 1e-2",
-    ("slope", "drake", "native"): "no native slope orbit: from the shared one, residual 1.3e-2",
-    ("level", "box2d", "native"): "rigid contact: stored orbit residual 2.2e-2, 9.9e-2 from the shared",
-    ("slope", "box2d", "native"): "rigid contact: stored orbit residual 7.0e-2, 3.6e-1 from the shared",
-}
+#: the default comparison's combinations without a design that holds, and the measurement why:
+#: each gait folder's list (docs/control.md), the one the report shows beside their runs
+NO_DESIGN = {combo: why for folder in {gaits_dir(), *(engine_gaits_dir(e) for e in ENGINES)}
+             for combo, why in design_gaps(folder).items()}
 
 
 def _program(inputs: dict[int, tuple[float, float]]) -> SteppedProgram:
@@ -95,7 +86,7 @@ def test_control_table_rules():
 def _gait_files():
     """Every stored gait file: the core folder's and each plugin engine's own."""
     folders = {gaits_dir(), *(engine_gaits_dir(e) for e in ENGINES)}
-    return sorted(p for folder in folders for p in folder.glob("*.toml"))
+    return sorted(p for folder in folders for p in folder.glob("*.toml") if p.name != DESIGN_GAPS)
 
 
 def _stored_controls():
@@ -105,6 +96,20 @@ def _stored_controls():
         if "control" in data:
             out.append((path.name, data))
     return out
+
+
+def test_every_combination_without_a_design_says_why_and_how_to_measure_it():
+    """Each listed combination is one of the default comparison's, with a reason and the
+    ``bipedbench control`` command that measures it again."""
+    assert NO_DESIGN
+    for folder in {gaits_dir(), *(engine_gaits_dir(e) for e in ENGINES)}:
+        path = folder / DESIGN_GAPS
+        for stem, entry in (tomllib.loads(path.read_text()) if path.is_file() else {}).items():
+            scenario, engine, contact = stem.rsplit("-", 2)
+            assert (scenario, engine, contact) in COMBINATIONS, stem
+            assert entry["reason"] and "\n" not in entry["reason"], stem
+            assert entry["command"].startswith(f"bipedbench control --engine {engine} "
+                                               f"--scenario {scenario} --contact {contact}"), stem
 
 
 def test_every_default_combination_has_a_stable_gait():
@@ -207,3 +212,21 @@ def test_a_design_the_step_map_cannot_give_is_one_line_not_a_traceback(monkeypat
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["bipedbench: control: no design for slope, mujoco, native contact: the step "
                    "map fell at a perturbation of column 0 (0.0001)"]
+
+
+def test_the_control_command_passes_the_difference_steps_and_free_inputs(monkeypatch):
+    from bipedbench.app.cli import main
+    from bipedbench.studies.tuning import control
+
+    seen = {}
+
+    def record(*args, **kwargs):
+        seen["args"] = args
+        return None, [(0.0, "walking", 172, 172), (1e-3, "walking", 172, 172)]
+
+    monkeypatch.setattr(control, "design_and_check", record)
+    assert main(["control", "--engine", "drake", "--scenario", "slope", "--contact", "native",
+                 "--input-scale", "1e-2", "--fd-scale", "3", "--free-inputs", "6"]) == 0
+    assert seen["args"][-3:] == (0.01, 3.0, 6)
+    assert main(["control", "--engine", "mujoco", "--scenario", "level"]) == 0
+    assert seen["args"][-3:] == (None, 1.0, 0)  # the defaults: the designs as before

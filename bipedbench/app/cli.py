@@ -154,6 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--input-scale", type=_positive_float("--input-scale"), default=None,
                    help="m, the LQR's input weight: the ankle change that costs as much as a "
                         "1-2 cm, 5-10 cm/s deviation (default 2e-3; 1e-2 on the slope)")
+    p.add_argument("--fd-scale", type=_positive_float("--fd-scale"), default=1.0,
+                   help="factor on the Jacobian's central-difference steps (default 1: 1e-4 "
+                        "m or rad, 1e-3 m/s or rad/s, 2e-4 m on the inputs)")
+    p.add_argument("--free-inputs", type=_positive_int("--free-inputs"), default=0, metavar="N",
+                   help="first move the orbit start by N Newton steps with the ankle's A and psi "
+                        "free (default 0)")
     p.add_argument("--write", action="store_true",
                    help="store the design in the package's gait file when both walks hold")
     p.set_defaults(func=cmd_control)

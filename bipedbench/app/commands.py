@@ -76,6 +76,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bipedbench.engines.registry import get_entry
     from bipedbench.runner.parallel import run_isolated
     from bipedbench.runner.trial import clear_trial_files, run_trial, save_trial
+    from bipedbench.scenarios.gait_file import control_note
     from bipedbench.scenarios.scenario import resolve_scenario
 
     get_entry(args.engine)  # unknown engine -> error before anything runs
@@ -90,6 +91,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         from bipedbench.studies.validation.compass_run import run_fields
 
         row.update(run_fields(rec))
+    note = control_note(row)  # why an open-loop combination has no feedback design
+    if note:
+        row["control_note"] = note
     if args.out:
         out = Path(args.out)
         try:
@@ -248,7 +252,8 @@ def cmd_control(args: argparse.Namespace) -> int:
     get_entry(args.engine)
     try:
         _, walks = design_and_check(args.scenario, args.engine, args.contact, args.duration,
-                                    args.push, args.write, args.input_scale)
+                                    args.push, args.write, args.input_scale, args.fd_scale,
+                                    args.free_inputs)
     except NoDesign as err:
         print(f"bipedbench: control: no design for {args.scenario}, {args.engine}, "
               f"{args.contact} contact: {err}", file=sys.stderr)

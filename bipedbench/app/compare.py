@@ -31,6 +31,7 @@ from bipedbench.runner.cache import load_determinism, load_trial, store_determin
 from bipedbench.runner.parallel import default_workers, run_tasks
 from bipedbench.runner.trial import run_trial, trajectory_digest
 from bipedbench.scenarios import DEFAULT_SCENARIOS
+from bipedbench.scenarios.gait_file import control_note
 from bipedbench.scenarios.scenario import (
     Scenario,
     check_unique_names,
@@ -362,6 +363,8 @@ def compare(
             payload = {}
         rows.append(row)
         payloads[trial_key(row)] = payload
+    for row in rows:
+        row["control_note"] = control_note(row)
     determinism.sort(key=lambda d: (d["engine"], d["contact"]))
     for name, reason in skipped.items():
         rows.append({"engine": name, "scenario": None, "contact": None, "status": "unavailable",

@@ -22,6 +22,7 @@ Units: SI (m, m/s, rad, rad/s, s), as in the scenario files.
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Sequence
 from dataclasses import replace
 from importlib import resources
@@ -53,6 +54,47 @@ def engine_gaits_dir(engine: str) -> Path:
 def gait_path(scenario_name: str, engine: str, contact: str = "shared") -> Path:
     """The stored gait file of ``engine`` for a scenario and contact mode (it may not exist)."""
     return engine_gaits_dir(engine) / f"{scenario_name}-{engine}-{contact}.toml"
+
+
+DESIGN_GAPS = "no-design.toml"  #: in a gait folder: combinations with no design that holds
+
+
+def design_gap(scenario_name: str, engine: str, contact: str = "shared") -> str | None:
+    """Why ``engine``'s stored ``scenario_name`` gait in ``contact`` mode has no step-to-step
+    design that holds (the measurement, one line), or None when it is not listed.
+
+    The list is the ``DESIGN_GAPS`` file of the engine's gait folder: one table per
+    combination, named as its gait file's stem, with ``reason`` and ``command`` (what to run
+    to measure it again).
+    """
+    entry = _design_gaps(engine_gaits_dir(engine)).get(f"{scenario_name}-{engine}-{contact}")
+    return None if entry is None else str(entry["reason"])
+
+
+def control_note(row: dict[str, Any]) -> str | None:
+    """For a result row of an open-loop run: why its combination has no step-to-step design
+    (:func:`design_gap`), else None. Read when the row is shown, so that a cached row says
+    what the stored gaits say now."""
+    if row.get("control") != "open loop" or not row.get("scenario"):
+        return None
+    try:
+        return design_gap(str(row["scenario"]), str(row["engine"]), str(row["contact"]))
+    except ModuleNotFoundError:  # a plugin's gait package that is gone
+        return None
+
+
+def design_gaps(folder: Path) -> dict[tuple[str, str, str], str]:
+    """Every (scenario, engine, contact) listed in ``folder``'s ``DESIGN_GAPS`` file -> reason."""
+    out = {}
+    for stem, entry in _design_gaps(folder).items():
+        scenario, engine, contact = stem.rsplit("-", 2)
+        out[(scenario, engine, contact)] = str(entry["reason"])
+    return out
+
+
+def _design_gaps(folder: Path) -> dict[str, dict[str, Any]]:
+    path = folder / DESIGN_GAPS
+    return tomllib.loads(path.read_text()) if path.is_file() else {}
 
 
 def _toml_safe(v: Any) -> Any:

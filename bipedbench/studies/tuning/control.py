@@ -66,7 +66,8 @@ class Design:
     input_scale: float  #: m, the LQR's input weight (see :func:`lqr`)
     start: tuple[np.ndarray, np.ndarray]  #: (q, qd) of s* at t = 0
     orbit_multipliers: np.ndarray  #: complex Floquet multipliers of the refined orbit
-    gait: Gait  #: the gait designed about (A and ψ moved where the walk settled)
+    gait: Gait  #: the gait designed about (A and ψ freed or moved where the walk settled)
+    fd_scale: float = 1.0  #: the factor on the difference steps (see :func:`jacobian`)
 
 
 def controlled_dt(scenario: Scenario, engine: str) -> float:
@@ -137,7 +138,54 @@ def _design_once(scen: Scenario, engine: str, contact: str, workers: int, refine
     ol = np.sort(np.abs(np.linalg.eigvals(J[:, :NS])))[::-1]
     return Design(ctrl, orbit.residual, ol, ctrl.multipliers(), dt,
                   time.perf_counter() - t0, input_scale, mp.state(s_star), orbit.multipliers,
-                  scen.gait)
+                  scen.gait, fd_scale)
+
+
+def _folded(gait: Gait, u: np.ndarray) -> Gait:
+    """``gait`` with a constant input u = (Δa_c, Δa_s) folded into its A and ψ."""
+    a_c, a_s = gait.A * math.cos(gait.psi) + u[0], gait.A * math.sin(gait.psi) + u[1]
+    return replace(gait, A=math.hypot(a_c, a_s), psi=math.atan2(a_s, a_c))
+
+
+def _free_inputs(scen: Scenario, engine: str, contact: str, iterations: int, fd_scale: float,
+                 input_scale: float, workers: int, say) -> Scenario:
+    """``scen`` moved toward a fixed point by Newton steps on P(s; A, ψ) = s with the ankle
+    coefficients free: each step the least-norm one (deviations in ``STATE_SCALE``, inputs in
+    ``input_scale``) of the central-difference Jacobian, halved until the residual drops."""
+    dt = controlled_dt(scen, engine)
+    stepped = Capability.CONTINUOUS not in get_engine(engine).capabilities
+
+    def step_map(gait: Gait, s: np.ndarray) -> StepMap:
+        mp = StepMap(engine, replace(scen, gait=gait), contact, dt=dt)
+        return mp.calibrate_slides(s) if stepped else mp
+
+    gait = scen.gait
+    probe = StepMap(engine, scen, contact, dt=dt)
+    s = probe.section(np.array(scen.initial.q), np.array(scen.initial.qd))
+    mp = step_map(gait, s)
+    first = mp.step(s)
+    if not first.ok:
+        raise NoDesign("no fixed point: the step map falls from the start")
+    r = first.s_next - s
+    weights = np.concatenate([STATE_SCALE, np.full(NU, input_scale)])
+    for _ in range(iterations):
+        J = jacobian(mp, s, workers, fd_scale)
+        M = np.hstack([J[:, :NS] - np.eye(NS), J[:, NS:NS + NU] + J[:, NS + NU:]])
+        dx = -weights * np.linalg.lstsq(M * weights, r, rcond=None)[0]
+        for lam in 0.5 ** np.arange(5):
+            s_new, gait_new = s + lam * dx[:NS], _folded(gait, lam * dx[NS:])
+            mp_new = step_map(gait_new, s_new)
+            res = mp_new.step(s_new)
+            if res.ok and np.max(np.abs(res.s_next - s_new)) < np.max(np.abs(r)):
+                break
+        else:
+            say("  inputs free: no step lowers the residual")
+            break
+        s, gait, mp, r = s_new, gait_new, mp_new, res.s_next - s_new
+        say(f"  inputs free: residual {np.max(np.abs(r)):.2e}, A {gait.A:.6g} m, "
+            f"psi {gait.psi:.4g} rad")
+    q0, qd0 = mp.state(s)
+    return replace(scen, gait=gait, initial=Initial(tuple(map(float, q0)), tuple(map(float, qd0))))
 
 
 def _settled(scen: Scenario, d: Design, engine: str, contact: str) -> Scenario:
@@ -152,25 +200,30 @@ def _settled(scen: Scenario, d: Design, engine: str, contact: str) -> Scenario:
     s = swap(s) if k % 2 else s
     u = np.mean([row[2:] for row in log[-5:]], axis=0)
     g = scen.gait
-    a_c, a_s = g.A * math.cos(g.psi) + u[0], g.A * math.sin(g.psi) + u[1]
-    gait = replace(g, A=math.hypot(a_c, a_s), psi=math.atan2(a_s, a_c))
+    gait = _folded(g, u)
     q0, qd0 = StepMap(engine, replace(scen, gait=gait), contact, dt=d.dt).state(s)
     return replace(scen, gait=gait, initial=Initial(tuple(map(float, q0)), tuple(map(float, qd0))))
 
 
 def design(scenario: Scenario, engine: str, contact: str, workers: int = 2,
            refine: int = 4, fd_scale: float = 1.0, input_scale: float = INPUT_SCALE,
-           say=print) -> Design:
+           free_inputs: int = 0, say=print) -> Design:
     """A step-to-step controller about ``scenario``'s stored orbit (its ``[control]`` ignored);
-    ``fd_scale`` scales the difference steps, ``input_scale`` is :func:`lqr`'s.
+    ``fd_scale`` scales the difference steps, ``input_scale`` is :func:`lqr`'s. With
+    ``free_inputs`` the orbit start is first moved by that many Newton steps with A and ψ free
+    (:func:`_free_inputs`).
 
     Where shooting leaves the orbit start short of a fixed point (residual above
     ``SETTLE_RESIDUAL``, a rough or noisy map), the design is repeated ``SETTLE_ROUNDS`` times
     about the point where the controlled walk settles (:func:`_settled`); the gait's A and ψ
-    then include the inputs it settled with.
+    then include the inputs it settled with. Of the rounds' designs whose closed loop is
+    inside the unit circle, the one with the smallest residual is returned.
     """
     scen = replace(scenario, control=Control())
-    d = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
+    if free_inputs:
+        scen = _free_inputs(scen, engine, contact, free_inputs, fd_scale, input_scale, workers,
+                            say)
+    d = best = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
     for _ in range(SETTLE_ROUNDS):
         if d.residual <= SETTLE_RESIDUAL or d.closed_loop[0] >= 1:
             break
@@ -179,9 +232,13 @@ def design(scenario: Scenario, engine: str, contact: str, workers: int = 2,
         try:
             d = _design_once(scen, engine, contact, workers, refine, fd_scale, input_scale, say)
         except NoDesign as err:
-            say(f"  settling stopped ({err}): the design before it stands")
+            say(f"  settling stopped ({err})")
             break
-    return d
+        if d.closed_loop[0] < 1 and d.residual < best.residual:
+            best = d
+    if best is not d:
+        say(f"  the design with the smallest residual stands ({best.residual:.2e})")
+    return best
 
 
 def walk(scenario: Scenario, engine: str, contact: str, duration: float,
@@ -210,7 +267,7 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
     comments = [ln[2:] for ln in text.splitlines() if ln.startswith("# ")]
     data = tomllib.loads(text)
     orbit = dict(data.get("orbit", {}))
-    if source != path:  # the open-loop walks measured from the other file's orbit
+    if source != path or d.gait != Gait(**data["gait"]):  # walks measured from another orbit
         for key in ("steps_before_fall", "steps_walked", "push_mps", "push_steps"):
             orbit.pop(key, None)
     m = d.orbit_multipliers
@@ -224,7 +281,7 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
     if source != path:
         orbit["refined_from"] = source.name
     data["orbit"] = orbit
-    if d.gait != Gait(**data["gait"]):  # A and ψ moved to where the controlled walk settled
+    if d.gait != Gait(**data["gait"]):  # A and ψ freed or moved to where the walk settled
         data["gait"].update(A=d.gait.A, psi=d.gait.psi)
         orbit["settled"] = True
     c = d.control
@@ -233,6 +290,7 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
     data["control_design"] = {
         "dt": d.dt, "residual": d.residual, "open_loop_max": float(d.open_loop[0]),
         "closed_loop_max": float(d.closed_loop[0]), "input_scale": d.input_scale,
+        **({} if d.fd_scale == 1.0 else {"fd_scale": d.fd_scale}),
         "walks": [list(w) for w in walks],
         "command": command,
     }
@@ -243,12 +301,14 @@ def write_control(source: Path, path: Path, d: Design, engine: str, contact: str
 
 def design_and_check(scenario: str, engine: str, contact: str = "shared",
                      duration: float = 120.0, push: float = 1e-3, write: bool = False,
-                     input_scale: float | None = None, say=print
+                     input_scale: float | None = None, fd_scale: float = 1.0,
+                     free_inputs: int = 0, workers: int = 2, say=print
                      ) -> tuple[Design, list[tuple[float, str, int, int]]]:
     """Design feedback for the stored gait of (scenario, engine, contact), walk it ``duration``
     s without and with a push of ẋ (m/s), and with ``write`` store it in the gait file when
     the closed loop is inside the unit circle and both walks end walking with every step
-    steady (on the orbit).
+    steady (on the orbit). ``fd_scale`` and ``free_inputs`` are :func:`design`'s; ``workers``
+    are the design's processes.
 
     Returns the design and the walks (push, status, steps, steady steps)."""
     from bipedbench.core.errors import SpecError
@@ -262,7 +322,8 @@ def design_and_check(scenario: str, engine: str, contact: str = "shared",
     if path is None:
         raise SpecError("--scenario", scenario, f"has no stored gait to design about: {why}")
     say(f"{scenario} {engine} {contact}: {path.name}")
-    d = design(scen, engine, contact, input_scale=input_scale, say=say)
+    d = design(scen, engine, contact, workers, fd_scale=fd_scale, input_scale=input_scale,
+               free_inputs=free_inputs, say=say)
     say(f"  open loop |λ| {np.array2string(d.open_loop[:3], precision=3)}; closed loop "
         f"{np.array2string(d.closed_loop[:3], precision=3)} ({d.seconds:.0f} s)")
     controlled = replace(scen, gait=d.gait, control=d.control,
@@ -278,6 +339,8 @@ def design_and_check(scenario: str, engine: str, contact: str = "shared",
         else:
             own = gait_path(scenario, engine, contact)
             scale = "" if input_scale == INPUT_SCALE else f" --input-scale {input_scale:g}"
+            scale += "" if fd_scale == 1.0 else f" --fd-scale {fd_scale:g}"
+            scale += f" --free-inputs {free_inputs}" if free_inputs else ""
             write_control(path, own, d, engine, contact, f"bipedbench control --engine {engine} "
                           f"--scenario {scenario} --contact {contact}{scale} --write", walks)
             say(f"  wrote [control] to {own}")
