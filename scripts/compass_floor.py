@@ -187,6 +187,13 @@ def ref_run(scen, q, qd, duration: float, dt: float):
                duration=duration, stop_on_fall=False, record_dt=dt)
 
 
+def cases(settings: list[Setting], slopes: list[float]):
+    """Every (setting, slope deg, its rigid cycle, its rigid model) of a table."""
+    for st in settings:
+        for deg in slopes:
+            yield st, deg, st.branch.at(deg), st.model(deg)
+
+
 def impact_run(st: Setting, deg: float, z: np.ndarray, dt: float = 1e-4, tau: float = TAU,
                trailing: bool = True):
     """The reference from the touchdown of z for ``tau`` s (sampled every dt)."""
@@ -341,28 +348,26 @@ def strike_table(settings: list[Setting], slopes: list[float], dt: float = 1e-7,
           "(|F_t| = μF_n) for | trailing foot: load at touchdown | peak force | least v_n | "
           "lift-off | impulse n / t (N s) | rigid landing impulse n / t (N s) |")
     print("|" + "---|" * 10)
-    for st in settings:
-        for deg in slopes:
-            cyc = st.branch.at(deg)
-            model, scen = st.model(deg), st.scen(deg)
-            rec = impact_run(st, deg, rigid_z(cyc), dt, window)
-            n, t = np.array(scen.ground.normal), np.array(scen.ground.tangent)
-            fn, ftan = rec.grf @ n, rec.grf @ t
-            mp = EngineCompassMap("reference", scen)
-            vn0, vn1 = mp._foot_vn(rec.q, rec.qd, 0), mp._foot_vn(rec.q, rec.qd, 1)
-            vt1 = foot_vt(rec, 1, t, scen.body.foot_offset)
-            mu = scen.contact.mu
-            slide = np.abs(ftan[:, 1]) >= 0.99 * mu * np.maximum(fn[:, 1], 1e-12)
-            t_slide = rec.t[int(np.argmax(~slide))] if slide[0] else 0.0
-            off0 = int(np.argmax(fn[:, 0] <= 0))
-            tr_n, tr_t = fn[:off0 + 1, 0].sum() * dt, ftan[:off0 + 1, 0].sum() * dt
-            qdm, qdp = model.impact(cyc.pre)
-            imp = model._full_mass((cyc.pre[0], cyc.pre[1])) @ (qdp - qdm)
-            print(f"| {st.label()} | {deg:g}° | {vn1[0]:+.3f} / {vt1[0]:+.3f} | "
-                  f"{t_slide * 1e6:.1f} µs | {fn[0, 0]:.0f} N | {fn[:, 0].max():.0f} N | "
-                  f"{vn0[:off0 + 1].min():+.4f} m/s | {rec.t[off0] * 1e6:.1f} µs | "
-                  f"{tr_n:.4f} / {tr_t:+.4f} | {imp[:2] @ n:.2f} / {imp[:2] @ t:+.2f} |",
-                  flush=True)
+    for st, deg, cyc, model in cases(settings, slopes):
+        scen = st.scen(deg)
+        rec = impact_run(st, deg, rigid_z(cyc), dt, window)
+        n, t = np.array(scen.ground.normal), np.array(scen.ground.tangent)
+        fn, ftan = rec.grf @ n, rec.grf @ t
+        mp = EngineCompassMap("reference", scen)
+        vn0, vn1 = mp._foot_vn(rec.q, rec.qd, 0), mp._foot_vn(rec.q, rec.qd, 1)
+        vt1 = foot_vt(rec, 1, t, scen.body.foot_offset)
+        mu = scen.contact.mu
+        slide = np.abs(ftan[:, 1]) >= 0.99 * mu * np.maximum(fn[:, 1], 1e-12)
+        t_slide = rec.t[int(np.argmax(~slide))] if slide[0] else 0.0
+        off0 = int(np.argmax(fn[:, 0] <= 0))
+        tr_n, tr_t = fn[:off0 + 1, 0].sum() * dt, ftan[:off0 + 1, 0].sum() * dt
+        qdm, qdp = model.impact(cyc.pre)
+        imp = model._full_mass((cyc.pre[0], cyc.pre[1])) @ (qdp - qdm)
+        print(f"| {st.label()} | {deg:g}° | {vn1[0]:+.3f} / {vt1[0]:+.3f} | "
+              f"{t_slide * 1e6:.1f} µs | {fn[0, 0]:.0f} N | {fn[:, 0].max():.0f} N | "
+              f"{vn0[:off0 + 1].min():+.4f} m/s | {rec.t[off0] * 1e6:.1f} µs | "
+              f"{tr_n:.4f} / {tr_t:+.4f} | {imp[:2] @ n:.2f} / {imp[:2] @ t:+.2f} |",
+              flush=True)
     print("v_n > 0 leaves the ground. The trailing foot's least v_n < 0: the strike pushes it "
           "into the ground while the landing foot slides.")
 
@@ -375,45 +380,43 @@ def impact_table(settings: list[Setting], slopes: list[float]) -> None:
           "re-touch (mrad) | eff. post rates trailing / landing (rigid) | Δ | "
           "eff. post angles − rigid, trailing / landing (mrad) |")
     print("|" + "---|" * 12)
-    for st in settings:
-        for deg in slopes:
-            cyc = st.branch.at(deg)
-            model, scen = st.model(deg), st.scen(deg)
-            z = rigid_z(cyc)
-            for trailing in (True, False):
-                rec = impact_run(st, deg, z, FINE_DT, TAU, trailing)
-                n = np.array(scen.ground.normal)
-                fn = rec.grf @ n
-                mp = EngineCompassMap("reference", scen)
-                vn1 = mp._foot_vn(rec.q, rec.qd, 1)
-                on1 = fn[:, 1] > 0
-                first = int(np.argmax(on1))
-                sw1 = np.nonzero(np.diff(on1[first:].astype(int)))[0] + 1 + first
-                off1 = int(sw1[0]) if len(sw1) else len(rec.t) - 1
-                retouch = [int(i) for i in sw1[1::2]]
-                e = -vn1[off1] / vn1[first] if len(sw1) else 0.0
-                flight = (rec.t[retouch[0]] - rec.t[off1]) if retouch else 0.0
-                land_n = fn[:off1 + 1, 1].sum() * FINE_DT
-                qdm, qdp = model.impact(cyc.pre)
-                imp = model._full_mass((cyc.pre[0], cyc.pre[1])) @ (qdp - qdm)
-                rig_n = float(imp[:2] @ n)
-                end = retouch[0] if retouch else off1
-                dphi1 = (rec.q[off1, PHI0:PHI1 + 1] - rec.q[0, PHI0:PHI1 + 1]) * 1e3
-                dphi2 = (rec.q[end, PHI0:PHI1 + 1] - rec.q[0, PHI0:PHI1 + 1]) * 1e3
-                y_tau, t_tau = after_impact(rec)
-                y_eff = rigid_flow(model, y_tau, -t_tau)  # carried back to the touchdown
-                y_rig = rigid_post(model, cyc.pre)
-                # the trailing leg is the new swing leg, the landing leg the new stance leg
-                tr_eff, ld_eff = y_eff[3], y_eff[2]
-                tr_rig, ld_rig = y_rig[3], y_rig[2]
-                dang = (y_eff[:2] - y_rig[:2]) * 1e3
-                print(f"| {st.label()} | {deg:g}° | {'in contact' if trailing else 'released'} | "
-                      f"{(rec.t[off1] - rec.t[first]) * 1e3:.2f} ms | {e:.3f} | "
-                      f"{flight * 1e3:.1f} ms | {len(retouch)} | {land_n:.2f} ({rig_n:.2f}) | "
-                      f"{dphi1[0]:+.2f},{dphi1[1]:+.2f} / {dphi2[0]:+.2f},{dphi2[1]:+.2f} | "
-                      f"{tr_eff:+.4f} / {ld_eff:+.4f} ({tr_rig:+.4f} / {ld_rig:+.4f}) | "
-                      f"{tr_eff / tr_rig - 1:+.2%} / {ld_eff / ld_rig - 1:+.2%} | "
-                      f"{dang[1]:+.3f} / {dang[0]:+.3f} |", flush=True)
+    for st, deg, cyc, model in cases(settings, slopes):
+        scen = st.scen(deg)
+        z = rigid_z(cyc)
+        for trailing in (True, False):
+            rec = impact_run(st, deg, z, FINE_DT, TAU, trailing)
+            n = np.array(scen.ground.normal)
+            fn = rec.grf @ n
+            mp = EngineCompassMap("reference", scen)
+            vn1 = mp._foot_vn(rec.q, rec.qd, 1)
+            on1 = fn[:, 1] > 0
+            first = int(np.argmax(on1))
+            sw1 = np.nonzero(np.diff(on1[first:].astype(int)))[0] + 1 + first
+            off1 = int(sw1[0]) if len(sw1) else len(rec.t) - 1
+            retouch = [int(i) for i in sw1[1::2]]
+            e = -vn1[off1] / vn1[first] if len(sw1) else 0.0
+            flight = (rec.t[retouch[0]] - rec.t[off1]) if retouch else 0.0
+            land_n = fn[:off1 + 1, 1].sum() * FINE_DT
+            qdm, qdp = model.impact(cyc.pre)
+            imp = model._full_mass((cyc.pre[0], cyc.pre[1])) @ (qdp - qdm)
+            rig_n = float(imp[:2] @ n)
+            end = retouch[0] if retouch else off1
+            dphi1 = (rec.q[off1, PHI0:PHI1 + 1] - rec.q[0, PHI0:PHI1 + 1]) * 1e3
+            dphi2 = (rec.q[end, PHI0:PHI1 + 1] - rec.q[0, PHI0:PHI1 + 1]) * 1e3
+            y_tau, t_tau = after_impact(rec)
+            y_eff = rigid_flow(model, y_tau, -t_tau)  # carried back to the touchdown
+            y_rig = rigid_post(model, cyc.pre)
+            # the trailing leg is the new swing leg, the landing leg the new stance leg
+            tr_eff, ld_eff = y_eff[3], y_eff[2]
+            tr_rig, ld_rig = y_rig[3], y_rig[2]
+            dang = (y_eff[:2] - y_rig[:2]) * 1e3
+            print(f"| {st.label()} | {deg:g}° | {'in contact' if trailing else 'released'} | "
+                  f"{(rec.t[off1] - rec.t[first]) * 1e3:.2f} ms | {e:.3f} | "
+                  f"{flight * 1e3:.1f} ms | {len(retouch)} | {land_n:.2f} ({rig_n:.2f}) | "
+                  f"{dphi1[0]:+.2f},{dphi1[1]:+.2f} / {dphi2[0]:+.2f},{dphi2[1]:+.2f} | "
+                  f"{tr_eff:+.4f} / {ld_eff:+.4f} ({tr_rig:+.4f} / {ld_rig:+.4f}) | "
+                  f"{tr_eff / tr_rig - 1:+.2%} / {ld_eff / ld_rig - 1:+.2%} | "
+                  f"{dang[1]:+.3f} / {dang[0]:+.3f} |", flush=True)
     print("Trailing foot: in contact (pressed in by its rigid load / k, as in the step map) or "
           f"released (both feet {LIFT:g} m above the ground, the trailing foot disarmed). e: the "
           "landing foot's normal velocity leaving its first contact over the one arriving. "
@@ -429,21 +432,18 @@ def swing_table(settings: list[Setting], slopes: list[float]) -> None:
     print("| contact | slope | step period ref (rigid) | Δ period | θ ref (rigid) | Δθ | "
           "pre-impact rates rear / front ref (rigid) | Δ |")
     print("|" + "---|" * 8)
-    for st in settings:
-        for deg in slopes:
-            cyc = st.branch.at(deg)
-            model = st.model(deg)
-            y_post = rigid_post(model, cyc.pre)
-            T_r, y_r = model.swing(y_post)
-            td = reference_swing(st, deg, y_post)
-            T_c, q1, qd1 = td
-            th_c = 0.5 * (q1[PHI0] - q1[PHI1])
-            th_r = 0.5 * (y_r[1] - y_r[0])
-            zc, zr = touchdown_z(q1, qd1), z_of_swing(y_r)
-            print(f"| {st.label()} | {deg:g}° | {T_c:.6f} ({T_r:.6f}) | {T_c / T_r - 1:+.3%} | "
-                  f"{th_c:.6f} ({th_r:.6f}) | {th_c / th_r - 1:+.3%} | {zc[1]:+.5f} / "
-                  f"{zc[2]:+.5f} ({zr[1]:+.5f} / {zr[2]:+.5f}) | {zc[1] / zr[1] - 1:+.3%} / "
-                  f"{zc[2] / zr[2] - 1:+.3%} |", flush=True)
+    for st, deg, cyc, model in cases(settings, slopes):
+        y_post = rigid_post(model, cyc.pre)
+        T_r, y_r = model.swing(y_post)
+        td = reference_swing(st, deg, y_post)
+        T_c, q1, qd1 = td
+        th_c = 0.5 * (q1[PHI0] - q1[PHI1])
+        th_r = 0.5 * (y_r[1] - y_r[0])
+        zc, zr = touchdown_z(q1, qd1), z_of_swing(y_r)
+        print(f"| {st.label()} | {deg:g}° | {T_c:.6f} ({T_r:.6f}) | {T_c / T_r - 1:+.3%} | "
+              f"{th_c:.6f} ({th_r:.6f}) | {th_c / th_r - 1:+.3%} | {zc[1]:+.5f} / "
+              f"{zc[2]:+.5f} ({zr[1]:+.5f} / {zr[2]:+.5f}) | {zc[1] / zr[1] - 1:+.3%} / "
+              f"{zc[2] / zr[2] - 1:+.3%} |", flush=True)
 
 
 # --- hybrid maps -----------------------------------------------------------------------------
